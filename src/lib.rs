@@ -1,0 +1,5 @@
+//! hcm-gateway: the host-PC daemon of the hybrid conveying mechanism (HCM).
+//!
+//! It speaks the PMAC Ethernet protocol to a UMAC motion controller, closes
+//! the loop over eight servo drives with the ABSMC+NDO controller in a pinned
+//! real-time thread, and serves operators over a local Unix socket.
