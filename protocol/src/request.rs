@@ -203,28 +203,9 @@ fn check_len(
     }
 }
 
-impl<D: AsRef<[u8]>> Request<D> {
-    /// GETRESPONSE with an ASCII command (at most 1492 bytes).
-    pub fn get_response(command: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::GetResponse { command })
-    }
-
-    /// SENDLINE with one ASCII line (at most 1492 bytes).
-    pub fn send_line(line: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::SendLine { line })
-    }
-
-    /// SETMEM: write `data` (at most 1492 bytes) at DPRAM byte `offset`.
-    pub fn set_mem(offset: u16, data: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::SetMem { offset, data })
-    }
-
-    /// WRITEBUFFER with NUL-separated lines (at most 1024 bytes); see
-    /// [`crate::ascii::join_buffer_lines`].
-    pub fn write_buffer(lines: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::WriteBuffer { lines })
-    }
-
+/// Constructors of requests that carry no variable data; they are typed
+/// `Request<&'static [u8]>` so that no annotation is needed.
+impl Request<&'static [u8]> {
     /// GETBUFFER asking for at most `max` bytes (at least 1).
     pub fn get_buffer(max: u16) -> Result<Self, EncodeError> {
         Self::checked(Self::GetBuffer { max })
@@ -277,6 +258,29 @@ impl<D: AsRef<[u8]>> Request<D> {
     /// IPADDRESS, set the controller's address.
     pub fn ip_address_write(address: [u8; 4]) -> Self {
         Self::IpAddressWrite { address }
+    }
+}
+
+impl<D: AsRef<[u8]>> Request<D> {
+    /// GETRESPONSE with an ASCII command (at most 1492 bytes).
+    pub fn get_response(command: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::GetResponse { command })
+    }
+
+    /// SENDLINE with one ASCII line (at most 1492 bytes).
+    pub fn send_line(line: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::SendLine { line })
+    }
+
+    /// SETMEM: write `data` (at most 1492 bytes) at DPRAM byte `offset`.
+    pub fn set_mem(offset: u16, data: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::SetMem { offset, data })
+    }
+
+    /// WRITEBUFFER with NUL-separated lines (at most 1024 bytes); see
+    /// [`crate::ascii::join_buffer_lines`].
+    pub fn write_buffer(lines: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::WriteBuffer { lines })
     }
 
     fn checked(request: Self) -> Result<Self, EncodeError> {
@@ -343,15 +347,18 @@ impl<D: AsRef<[u8]>> Request<D> {
             length,
         };
         let data_len = self.payload().len();
+        let check_data = || {
+            check_len(
+                code,
+                "data length",
+                data_len,
+                MAX_DATA_LEN,
+                "at most 1492 bytes",
+            )
+        };
         Ok(match *self {
             Self::SendLine { .. } | Self::GetResponse { .. } | Self::SetMem { .. } => {
-                check_len(
-                    code,
-                    "data length",
-                    data_len,
-                    MAX_DATA_LEN,
-                    "at most 1492 bytes",
-                )?;
+                check_data()?;
                 let value = match *self {
                     Self::SetMem { offset, .. } => offset,
                     _ => 0,
@@ -401,13 +408,7 @@ impl<D: AsRef<[u8]>> Request<D> {
                 ..
             } => match request_type {
                 RequestType::Download => {
-                    check_len(
-                        code,
-                        "data length",
-                        data_len,
-                        MAX_DATA_LEN,
-                        "at most 1492 bytes",
-                    )?;
+                    check_data()?;
                     download(value, index, data_len)
                 }
                 RequestType::Upload => {
@@ -736,10 +737,10 @@ mod tests {
             })
         ));
         assert!(Request::get_response(&long[..1492]).is_ok());
-        assert!(Request::<&[u8]>::get_mem(0, 0).is_err());
-        assert!(Request::<&[u8]>::get_mem(0, 1401).is_err());
-        assert!(Request::<&[u8]>::ctrl_response(0).is_err());
-        assert!(Request::<&[u8]>::get_buffer(0).is_err());
+        assert!(Request::get_mem(0, 0).is_err());
+        assert!(Request::get_mem(0, 1401).is_err());
+        assert!(Request::ctrl_response(0).is_err());
+        assert!(Request::get_buffer(0).is_err());
         assert!(Request::write_buffer(&long[..1025]).is_err());
     }
 

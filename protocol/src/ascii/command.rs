@@ -247,7 +247,20 @@ pub fn batch_lines(items: &[Item<'_>], limit: usize) -> Result<Vec<BatchLine>, B
     let mut buf = Vec::with_capacity(limit);
     let mut queries = 0;
     for (index, item) in items.iter().enumerate() {
-        let with_index = |e: BatchError| match e {
+        let mut pushed = CommandLine::resume(&mut buf, limit, queries).push_counted(item);
+        if matches!(pushed, Err(BatchError::Full { .. })) && !buf.is_empty() {
+            lines.push(BatchLine {
+                text: std::mem::replace(&mut buf, Vec::with_capacity(limit)),
+                queries,
+            });
+            pushed = CommandLine::new(&mut buf, limit).push_counted(item);
+        }
+        queries = pushed.map_err(|e| match e {
+            BatchError::Full { needed, .. } => BatchError::ItemTooLong {
+                index,
+                len: needed,
+                limit,
+            },
             BatchError::InvalidItem { offset, byte, .. } => BatchError::InvalidItem {
                 index,
                 offset,
@@ -255,37 +268,7 @@ pub fn batch_lines(items: &[Item<'_>], limit: usize) -> Result<Vec<BatchLine>, B
             },
             BatchError::NotFinite { .. } => BatchError::NotFinite { index },
             other => other,
-        };
-        let mut line = CommandLine::resume(&mut buf, limit, queries);
-        match line.push(item) {
-            Ok(()) => queries = line.queries(),
-            Err(BatchError::Full { .. }) if !line.is_empty() => {
-                lines.push(BatchLine {
-                    text: std::mem::replace(&mut buf, Vec::with_capacity(limit)),
-                    queries,
-                });
-                let mut line = CommandLine::new(&mut buf, limit);
-                match line.push(item) {
-                    Ok(()) => queries = line.queries(),
-                    Err(BatchError::Full { needed, .. }) => {
-                        return Err(BatchError::ItemTooLong {
-                            index,
-                            len: needed,
-                            limit,
-                        })
-                    }
-                    Err(e) => return Err(with_index(e)),
-                }
-            }
-            Err(BatchError::Full { needed, .. }) => {
-                return Err(BatchError::ItemTooLong {
-                    index,
-                    len: needed,
-                    limit,
-                })
-            }
-            Err(e) => return Err(with_index(e)),
-        }
+        })?;
     }
     if !buf.is_empty() {
         lines.push(BatchLine { text: buf, queries });
@@ -294,6 +277,12 @@ pub fn batch_lines(items: &[Item<'_>], limit: usize) -> Result<Vec<BatchLine>, B
 }
 
 impl<'b> CommandLine<'b> {
+    /// Push and return the new query count.
+    fn push_counted(mut self, item: &Item<'_>) -> Result<usize, BatchError> {
+        self.push(item)?;
+        Ok(self.queries)
+    }
+
     /// Continue a line already in `buf` that holds `queries` queries.
     fn resume(buf: &'b mut Vec<u8>, limit: usize, queries: usize) -> Self {
         let limit = limit.min(MAX_DATA_LEN).min(buf.capacity());
