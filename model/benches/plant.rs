@@ -1,0 +1,2 @@
+//! Criterion benchmarks of the model (filled in below).
+fn main() {}

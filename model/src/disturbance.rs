@@ -1,0 +1,95 @@
+//! The paper's external disturbances, eqs. (43)–(45): joint friction
+//! (Coulomb with a smoothed sign, plus viscous), the fluid resistance on the
+//! two platforms, and the voltage disturbance on every motor, all switched
+//! on at a configured time.
+
+use crate::config::{HcmConfig, AXES};
+
+/// The disturbance model of one simulation run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Disturbances {
+    coulomb: [f64; AXES],
+    viscous: [f64; AXES],
+    smoothing_velocity: [f64; AXES],
+    fluid: Sinusoid,
+    voltage: Sinusoid,
+    /// Time from which the disturbances act (s); `f64::INFINITY` for never.
+    pub on_at: f64,
+    /// Whether friction acts before `on_at` too (the paper switches it with the rest).
+    pub friction_always_on: bool,
+}
+
+/// `amplitude · sin(omega·t + phase)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sinusoid {
+    amplitude: f64,
+    omega: f64,
+    phase: f64,
+}
+
+impl Sinusoid {
+    fn at(&self, t: f64) -> f64 {
+        self.amplitude * (self.omega * t + self.phase).sin()
+    }
+}
+
+impl Disturbances {
+    /// The configured disturbances, switched on at `on_at` seconds.
+    pub fn from_config(config: &HcmConfig, on_at: f64, friction_always_on: bool) -> Self {
+        let d = &config.disturbance;
+        Self {
+            coulomb: d.friction_coulomb,
+            viscous: d.friction_viscous,
+            smoothing_velocity: d.friction_smoothing_velocity,
+            fluid: Sinusoid {
+                amplitude: d.fluid_amplitude,
+                omega: d.fluid_omega,
+                phase: d.fluid_phase,
+            },
+            voltage: Sinusoid {
+                amplitude: d.voltage_amplitude,
+                omega: d.voltage_omega,
+                phase: d.voltage_phase,
+            },
+            on_at,
+            friction_always_on,
+        }
+    }
+
+    /// No disturbance at all (for energy and identification tests).
+    pub fn none(config: &HcmConfig) -> Self {
+        Self::from_config(config, f64::INFINITY, false)
+    }
+
+    /// Whether the switched disturbances act at `t`.
+    pub fn active(&self, t: f64) -> bool {
+        t >= self.on_at
+    }
+
+    /// Friction force on `axis` moving at `velocity`, acting on the joint
+    /// (opposes the motion): `−(a·tanh(v/v_s) + b·v)` (N or N·m).
+    pub fn friction(&self, axis: usize, velocity: f64, t: f64) -> f64 {
+        if !(self.friction_always_on || self.active(t)) {
+            return 0.0;
+        }
+        let smoothed_sign = (velocity / self.smoothing_velocity[axis]).tanh();
+        -(self.coulomb[axis] * smoothed_sign + self.viscous[axis] * velocity)
+    }
+
+    /// Upward fluid force on the left and right platform, eq. (45) (N).
+    pub fn fluid_force(&self, t: f64) -> [f64; 2] {
+        if !self.active(t) {
+            return [0.0; 2];
+        }
+        let f = self.fluid.at(t);
+        [f, f]
+    }
+
+    /// Voltage disturbance on every motor, eq. (43) (V).
+    pub fn voltage(&self, t: f64) -> f64 {
+        if !self.active(t) {
+            return 0.0;
+        }
+        self.voltage.at(t)
+    }
+}

@@ -1,0 +1,348 @@
+//! The desired trajectory as data (`config/trajectory-dip.toml`): task-space
+//! moves built from septic (C³) blends, mapped to the eight joints with
+//! their velocity, acceleration and jerk by the inverse kinematics.
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::config::{parse_toml, read_file, ConfigError, HcmConfig, AXES};
+use crate::dynamics::Vector;
+use crate::kinematics::{Jet, LiftGeometry, SIDE_JOINTS};
+
+/// The shipped trajectory, embedded so tests and the demo need no files.
+pub const SHIPPED_TRAJECTORY_TOML: &str = include_str!("../../config/trajectory-dip.toml");
+/// The name reported in errors about the embedded trajectory.
+pub const SHIPPED_TRAJECTORY_ORIGIN: &str = "config/trajectory-dip.toml (embedded)";
+
+/// A task-space coordinate shared by both sides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Coordinate {
+    /// Apex position along the slider rail (m).
+    Centre,
+    /// Apex depth below the slider rail (m, positive down).
+    Depth,
+    /// Turnover angle (rad).
+    Turnover,
+    /// Travel position along the line (m).
+    Travel,
+}
+
+impl Coordinate {
+    const ALL: [Coordinate; 4] = [
+        Coordinate::Centre,
+        Coordinate::Depth,
+        Coordinate::Turnover,
+        Coordinate::Travel,
+    ];
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// The task values at t = 0.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartConfig {
+    /// Apex position along the rail (m).
+    pub centre: f64,
+    /// Apex depth (m).
+    pub depth: f64,
+    /// Turnover angle (rad).
+    pub turnover: f64,
+    /// Travel position (m).
+    pub travel: f64,
+}
+
+/// One septic move of one coordinate.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MoveConfig {
+    /// Which coordinate moves.
+    pub coordinate: Coordinate,
+    /// Start time (s).
+    pub start: f64,
+    /// End time (s).
+    pub end: f64,
+    /// Value reached at `end`.
+    pub to: f64,
+}
+
+/// The trajectory file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectoryConfig {
+    /// A name for logs and plots.
+    pub name: String,
+    /// Total length (s).
+    pub duration: f64,
+    /// Values at t = 0.
+    pub start: StartConfig,
+    /// The moves.
+    #[serde(rename = "move", default)]
+    pub moves: Vec<MoveConfig>,
+}
+
+/// A move resolved to its start value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Blend {
+    coordinate: Coordinate,
+    start: f64,
+    end: f64,
+    change: f64,
+}
+
+/// The septic blend `σ(τ) = 35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷` and its first three
+/// derivatives with respect to τ ∈ [0, 1].
+fn septic(tau: f64) -> Jet {
+    if tau <= 0.0 {
+        return [0.0; 4];
+    }
+    if tau >= 1.0 {
+        return [1.0, 0.0, 0.0, 0.0];
+    }
+    let t = tau;
+    let t2 = t * t;
+    let t3 = t2 * t;
+    let t4 = t3 * t;
+    [
+        t4 * (35.0 + t * (-84.0 + t * (70.0 - 20.0 * t))),
+        140.0 * t3 * (1.0 - t).powi(3),
+        t2 * (420.0 + t * (-1680.0 + t * (2100.0 - 840.0 * t))),
+        t * (840.0 + t * (-5040.0 + t * (8400.0 - 4200.0 * t))),
+    ]
+}
+
+/// The desired joint state at one instant (all eight axes).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DesiredState {
+    /// Positions (m or rad).
+    pub q: Vector<AXES>,
+    /// Velocities.
+    pub qd: Vector<AXES>,
+    /// Accelerations.
+    pub qdd: Vector<AXES>,
+    /// Jerks.
+    pub qddd: Vector<AXES>,
+}
+
+/// The desired task-space values at one instant, each with three derivatives.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TaskState {
+    /// Apex position along the rail.
+    pub centre: Jet,
+    /// Apex depth.
+    pub depth: Jet,
+    /// Turnover angle.
+    pub turnover: Jet,
+    /// Travel position.
+    pub travel: Jet,
+}
+
+/// A loaded, validated trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    name: String,
+    duration: f64,
+    start: [f64; 4],
+    blends: Vec<Blend>,
+    geometry: LiftGeometry,
+}
+
+impl Trajectory {
+    /// Reads a trajectory file for the machine `hcm`.
+    pub fn from_file(path: impl AsRef<Path>, hcm: &HcmConfig) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = read_file(path)?;
+        Self::from_toml_str(&text, &path.display().to_string(), hcm)
+    }
+
+    /// Parses trajectory text for the machine `hcm`; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str, hcm: &HcmConfig) -> Result<Self, ConfigError> {
+        let config: TrajectoryConfig = parse_toml(text, origin)?;
+        Self::from_config(&config, origin, hcm)
+    }
+
+    /// The shipped dip for the shipped machine.
+    pub fn shipped() -> Self {
+        Self::shipped_for(&HcmConfig::shipped())
+    }
+
+    /// The shipped dip for the machine `hcm`. Panics only if the embedded file
+    /// does not suit `hcm` (its depth or joint limits), which is a defect.
+    pub fn shipped_for(hcm: &HcmConfig) -> Self {
+        match Self::from_toml_str(SHIPPED_TRAJECTORY_TOML, SHIPPED_TRAJECTORY_ORIGIN, hcm) {
+            Ok(t) => t,
+            Err(e) => panic!("the embedded trajectory does not suit this machine: {e}"),
+        }
+    }
+
+    /// Validates a parsed trajectory against the machine.
+    pub fn from_config(
+        config: &TrajectoryConfig,
+        origin: &str,
+        hcm: &HcmConfig,
+    ) -> Result<Self, ConfigError> {
+        let invalid = |key: String, message: String| ConfigError::Invalid {
+            file: origin.to_string(),
+            key,
+            message,
+        };
+        if !(config.duration.is_finite() && config.duration > 0.0) {
+            return Err(invalid(
+                "duration".into(),
+                format!(
+                    "must be a positive number of seconds, got {}",
+                    config.duration
+                ),
+            ));
+        }
+        let s = &config.start;
+        let mut value = [s.centre, s.depth, s.turnover, s.travel];
+        let mut busy_until = [0.0_f64; 4];
+        let mut blends = Vec::with_capacity(config.moves.len());
+        let mut order: Vec<usize> = (0..config.moves.len()).collect();
+        order.sort_by(|&a, &b| config.moves[a].start.total_cmp(&config.moves[b].start));
+        for k in order {
+            let m = &config.moves[k];
+            let c = m.coordinate.index();
+            if !(m.start.is_finite() && m.end.is_finite() && m.to.is_finite()) {
+                return Err(invalid(
+                    format!("move[{k}]"),
+                    "start, end and to must be finite".into(),
+                ));
+            }
+            if !(m.start >= 0.0 && m.end > m.start && m.end <= config.duration) {
+                return Err(invalid(
+                    format!("move[{k}].end"),
+                    format!(
+                        "a move needs 0 <= start < end <= duration ({}), got start {} end {}",
+                        config.duration, m.start, m.end
+                    ),
+                ));
+            }
+            if m.start < busy_until[c] {
+                return Err(invalid(
+                    format!("move[{k}].start"),
+                    format!(
+                        "{:?} is still moving until {} s; moves of one coordinate must not overlap",
+                        m.coordinate, busy_until[c]
+                    ),
+                ));
+            }
+            busy_until[c] = m.end;
+            blends.push(Blend {
+                coordinate: m.coordinate,
+                start: m.start,
+                end: m.end,
+                change: m.to - value[c],
+            });
+            value[c] = m.to;
+        }
+        let trajectory = Self {
+            name: config.name.clone(),
+            duration: config.duration,
+            start: [s.centre, s.depth, s.turnover, s.travel],
+            blends,
+            geometry: LiftGeometry::from_config(hcm),
+        };
+        trajectory.check_reachable(origin, hcm)?;
+        Ok(trajectory)
+    }
+
+    /// Samples the trajectory and rejects it if a depth is unreachable or a
+    /// joint leaves its limit switches.
+    fn check_reachable(&self, origin: &str, hcm: &HcmConfig) -> Result<(), ConfigError> {
+        const SAMPLES: usize = 4000;
+        let names = crate::AXIS_NAMES;
+        for n in 0..=SAMPLES {
+            let t = self.duration * n as f64 / SAMPLES as f64;
+            let task = self.task(t);
+            if !(task.depth[0] > 0.0 && task.depth[0] < hcm.mechanism.L1) {
+                return Err(ConfigError::Invalid {
+                    file: origin.to_string(),
+                    key: "move".into(),
+                    message: format!(
+                        "depth {:.4} m at t = {t:.3} s is outside the reachable range (0, L1 = {} m)",
+                        task.depth[0], hcm.mechanism.L1
+                    ),
+                });
+            }
+            let q = self.eval(t).q;
+            for k in 0..AXES {
+                if q[k] < hcm.limits.lower[k] || q[k] > hcm.limits.upper[k] {
+                    return Err(ConfigError::Invalid {
+                        file: origin.to_string(),
+                        key: "move".into(),
+                        message: format!(
+                            "joint {} reaches {:.4} at t = {t:.3} s, outside its limit switches [{}, {}] (hcm limits.lower/upper)",
+                            names[k], q[k], hcm.limits.lower[k], hcm.limits.upper[k]
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The trajectory's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Total length (s).
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+
+    /// The task-space values at `t` (held before 0 and after the end).
+    pub fn task(&self, t: f64) -> TaskState {
+        let mut jets = Coordinate::ALL.map(|c| [self.start[c.index()], 0.0, 0.0, 0.0]);
+        for blend in &self.blends {
+            if t <= blend.start {
+                continue;
+            }
+            let span = blend.end - blend.start;
+            let sigma = septic((t - blend.start) / span);
+            let jet = &mut jets[blend.coordinate.index()];
+            let mut scale = blend.change;
+            for (k, s) in sigma.iter().enumerate() {
+                jet[k] += scale * s;
+                scale /= span;
+            }
+        }
+        TaskState {
+            centre: jets[0],
+            depth: jets[1],
+            turnover: jets[2],
+            travel: jets[3],
+        }
+    }
+
+    /// The desired joint state of all eight axes at `t`.
+    pub fn eval(&self, t: f64) -> DesiredState {
+        let task = self.task(t);
+        let mut out = DesiredState::default();
+        let mut put = |axis: usize, jet: &Jet| {
+            out.q[axis] = jet[0];
+            out.qd[axis] = jet[1];
+            out.qdd[axis] = jet[2];
+            out.qddd[axis] = jet[3];
+        };
+        // Reachability was checked at load; the fallback holds the home pose.
+        let (la, lb) = self
+            .geometry
+            .sliders_of_jet(&task.centre, &task.depth)
+            .unwrap_or(([0.0; 4], [0.0; 4]));
+        for (ia, ib, iw) in SIDE_JOINTS {
+            put(ia, &la);
+            put(ib, &lb);
+            put(iw, &task.turnover);
+        }
+        put(6, &task.travel);
+        put(7, &task.travel);
+        out
+    }
+}
