@@ -1,0 +1,250 @@
+//! The true plant: energy conservation when unforced and frictionless,
+//! holding at rest, the disturbance report, switch-on time, hard stops and
+//! amplifier saturation.
+
+use hcm_model::{
+    HcmConfig, HcmDynamics, JointDynamics, Plant, PlantOptions, PlantState, Vector, AXES,
+};
+
+/// Options for an undisturbed, unclamped, unstopped plant.
+fn quiet(deviation: f64) -> PlantOptions {
+    PlantOptions {
+        deviation,
+        disturbance_on_at: f64::INFINITY,
+        hard_stops: false,
+        saturate_voltage: false,
+        ..PlantOptions::from_config(&HcmConfig::shipped())
+    }
+}
+
+/// The mechanism's total mechanical energy (HCM plus travel axes), J.
+fn mechanical_energy(plant: &Plant, config: &HcmConfig) -> f64 {
+    let x = plant.state();
+    let model = plant.true_hcm();
+    let q = x.hcm_q();
+    let mut e = model.kinetic_energy(&q, &x.hcm_qd()) + model.potential_energy(&q);
+    for side in 0..2 {
+        let m = hcm_model::TravelAxis::from_config(config, side).effective_mass();
+        e += 0.5 * m * x.qd[6 + side] * x.qd[6 + side];
+    }
+    e
+}
+
+/// Runs the unforced, frictionless plant for 10 s at the configured 10 kHz
+/// and returns the largest energy drift relative to the energy available
+/// for motion (E(0) minus the potential's minimum: all sides aligned at full
+/// depth, payload hanging down).
+fn energy_drift(config: &HcmConfig, x0: PlantState) -> f64 {
+    let mut plant = Plant::new(config, quiet(0.0));
+    plant.set_state(x0);
+    let model = HcmDynamics::from_config(config);
+    let s0 = config.home_half_spread();
+    let lowest = Vector::<6>::from_column_slice(&[s0, -s0, s0, -s0, 0.0, 0.0]);
+    let available = mechanical_energy(&plant, config) - model.potential_energy(&lowest);
+    assert!(
+        available > 1.0,
+        "the test must start with energy to conserve"
+    );
+    let e0 = mechanical_energy(&plant, config);
+    let period = 1.0 / config.plant.control_rate_hz;
+    let mut worst: f64 = 0.0;
+    let mut moved: f64 = 0.0;
+    for k in 0..10_000 {
+        plant.advance(&[0.0; AXES], k as f64 * period, period);
+        worst = worst.max((mechanical_energy(&plant, config) - e0).abs());
+        moved = moved.max((plant.state().q[0] - x0.q[0]).abs());
+        assert!(
+            plant.state().i.abs().max() == 0.0,
+            "unforced means no current"
+        );
+    }
+    assert!(
+        moved > 0.05,
+        "the mechanism must really swing (moved {moved} m)"
+    );
+    eprintln!("energy drift {:e} of {available:.3} J", worst / available);
+    worst / available
+}
+
+/// A state exciting every mode: sides offset, wheels twisted, all moving.
+fn asymmetric_state() -> PlantState {
+    PlantState {
+        q: Vector::<AXES>::from_column_slice(&[0.02, -0.01, 0.015, -0.012, 0.3, 0.25, 0.0, 0.1]),
+        qd: Vector::<AXES>::from_column_slice(&[0.1, -0.05, 0.08, -0.06, 1.0, 0.8, 0.2, -0.1]),
+        ..PlantState::default()
+    }
+}
+
+/// The shipped parameters made unforced (no back-EMF, so u = 0 keeps i ≡ 0).
+fn unforced(mut config: HcmConfig) -> HcmConfig {
+    config.motors.slider.ke = 0.0;
+    config.motors.wheel.ke = 0.0;
+    config.motors.travel.ke = 0.0;
+    config
+}
+
+#[test]
+fn energy_is_conserved_with_resolved_tie_modes() {
+    // Tie springs 100× softer than shipped (tie modes ≈ 6 and 11 Hz instead
+    // of ≈ 59 and 112 Hz): RK4's own damping per step, (ωh)⁶/72 of a mode's
+    // energy, is then negligible and the test checks M, C and G, not RK4.
+    let mut config = unforced(HcmConfig::shipped());
+    config.added.tie_stiffness /= 100.0;
+    config.added.tie_torsional_stiffness /= 100.0;
+    let drift = energy_drift(&config, asymmetric_state());
+    assert!(drift < 1e-6, "relative energy drift {drift:e} over 10 s");
+}
+
+#[test]
+fn strongly_excited_stiff_ties_lose_only_rk4_numerical_damping() {
+    // The shipped stiff ties, strongly excited by the asymmetric start (most
+    // of the energy sits in the tie springs). RK4 keeps a fraction
+    // 1 − (ωh)⁶/72 of a mode's energy per step: for the 112 Hz torsion mode
+    // that is ≈ 1.6e-4 over 10 s at 10 kHz, so a drift of a few 1e-5 is
+    // the integrator, not the model. This is why the 1e-6 tests above either
+    // soften the ties or start the sides aligned.
+    let drift = energy_drift(&unforced(HcmConfig::shipped()), asymmetric_state());
+    assert!(drift < 1e-4, "relative energy drift {drift:e} over 10 s");
+}
+
+#[test]
+fn energy_is_conserved_with_shipped_ties_when_sides_move_together() {
+    // Shipped stiff ties; the sides start aligned, so the tie modes are only
+    // excited through the asymmetric masses (m_l4 = 25 kg).
+    let config = unforced(HcmConfig::shipped());
+    let x = PlantState {
+        q: Vector::<AXES>::from_column_slice(&[0.02, -0.01, 0.02, -0.01, 0.3, 0.3, 0.0, 0.0]),
+        qd: Vector::<AXES>::from_column_slice(&[0.1, -0.05, 0.1, -0.05, 1.0, 1.0, 0.2, 0.2]),
+        ..PlantState::default()
+    };
+    let drift = energy_drift(&config, x);
+    assert!(drift < 1e-6, "relative energy drift {drift:e} over 10 s");
+}
+
+#[test]
+fn rest_state_holds_the_true_machine_still() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(&config, quiet(config.plant.deviation));
+    let q = Vector::<AXES>::from_column_slice(&[-0.05, 0.05, -0.05, 0.05, 1.0, 1.0, 0.3, 0.3]);
+    let x0 = plant.rest_state(&q);
+    plant.set_state(x0);
+    // Voltages that keep the holding currents: u = R_true·i.
+    let r = plant.true_hcm().motors().resistance;
+    let u: [f64; AXES] = std::array::from_fn(|k| if k < 6 { r[k] * x0.i[k] } else { 0.0 });
+    for k in 0..1000 {
+        plant.advance(&u, k as f64 * 1e-3, 1e-3);
+    }
+    let drift = (plant.state().q - q).abs().max();
+    assert!(drift < 1e-7, "held state drifted by {drift}");
+    assert!(
+        x0.i.abs().max() > 0.1,
+        "holding needs current against gravity"
+    );
+}
+
+#[test]
+fn lumped_disturbances_equal_external_ones_without_deviation() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(
+        &config,
+        PlantOptions {
+            deviation: 0.0,
+            ..PlantOptions::case2(&config)
+        },
+    );
+    let q = Vector::<AXES>::from_column_slice(&[-0.05, 0.05, -0.05, 0.05, 1.0, 1.0, 0.3, 0.3]);
+    let mut x = plant.rest_state(&q);
+    x.qd[0] = 0.05;
+    x.qd[4] = 0.5;
+    x.qd[6] = 0.1;
+    plant.set_state(x);
+    plant.advance(&[1.0, -1.0, 0.5, -0.5, 2.0, 2.0, 3.0, 3.0], 0.3, 1e-3);
+    let d = plant.applied_disturbances();
+    assert_eq!(d.t, 0.301);
+    let d1_error = (d.d1_lumped - d.d1_external).abs().max();
+    let d2_error = (d.d2_lumped - d.d2_external).abs().max();
+    assert!(
+        d1_error < 1e-6,
+        "d1 lumped {} vs external {}",
+        d.d1_lumped,
+        d.d1_external
+    );
+    assert!(
+        d2_error < 1e-9,
+        "d2 lumped {} vs external {}",
+        d.d2_lumped,
+        d.d2_external
+    );
+    // The voltage disturbance of eq. (43) at t = 0.301 s.
+    let expected = 2.0 * (std::f64::consts::PI * 0.301 + std::f64::consts::FRAC_PI_2).sin();
+    assert!((d.d2_external[3] - expected).abs() < 1e-12);
+    // Fluid resistance reaches the sliders but not the wheels.
+    assert!(d.d1_external[0].abs() > 10.0);
+}
+
+#[test]
+fn deviation_shows_up_in_the_lumped_disturbance() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(&config, quiet(0.1));
+    let q = Vector::<AXES>::from_column_slice(&[0.0; AXES]);
+    plant.set_state(plant.rest_state(&q));
+    plant.advance(&[0.0; AXES], 0.0, 1e-3);
+    let d = plant.applied_disturbances();
+    assert_eq!(d.d1_external, Vector::<AXES>::zeros());
+    // 10 % heavier payload and platforms: about 10 % of the ≈ 93 N holding force.
+    assert!(d.d1_lumped[0].abs() > 3.0, "lumped d1 {}", d.d1_lumped);
+}
+
+#[test]
+fn disturbances_switch_on_at_the_configured_time() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(&config, PlantOptions::case1(&config));
+    plant.set_state(plant.rest_state(&Vector::<AXES>::zeros()));
+    plant.advance(&[0.0; AXES], 11.0, 1e-3);
+    assert_eq!(
+        plant.applied_disturbances().d2_external,
+        Vector::<AXES>::zeros()
+    );
+    plant.advance(&[0.0; AXES], 12.0, 1e-3);
+    assert!(plant.applied_disturbances().d2_external[0].abs() > 1.0);
+}
+
+#[test]
+fn hard_stop_holds_an_axis_driven_into_it() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(
+        &config,
+        PlantOptions {
+            disturbance_on_at: f64::INFINITY,
+            ..PlantOptions::from_config(&config)
+        },
+    );
+    let mut start = Vector::<AXES>::zeros();
+    start[6] = 0.9;
+    plant.set_state(plant.rest_state(&start));
+    let mut u = [0.0; AXES];
+    u[6] = 10.0; // travel1 towards its upper stop at 1.0 + 0.02 m: stalls at ≈ 15 A, 4.9 kN
+    for k in 0..4000 {
+        plant.advance(&u, k as f64 * 1e-3, 1e-3);
+    }
+    let stop = config.limits.upper[6] + config.limits.hard_stop_overtravel[6];
+    let q = plant.state().q[6];
+    assert!(
+        q > stop - 1e-3 && q < stop + 0.01,
+        "travel1 at {q}, stop at {stop}"
+    );
+    assert!(
+        plant.state().qd[6].abs() < 1e-3,
+        "it rests against the stop"
+    );
+}
+
+#[test]
+fn amplifier_clamps_the_voltage() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(&config, PlantOptions::from_config(&config));
+    plant.advance(&[500.0, -500.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.0, 1e-3);
+    let u = plant.applied_disturbances().u_applied;
+    assert_eq!(u[0], config.drive.voltage_limit);
+    assert_eq!(u[1], -config.drive.voltage_limit);
+}
