@@ -189,7 +189,7 @@ pub struct DisturbanceConfig {
     pub friction_coulomb: [f64; AXES],
     /// Viscous friction `b` per axis (N·s/m or N·m·s/rad).
     pub friction_viscous: [f64; AXES],
-    /// Speed at which the smoothed sgn reaches tanh(1) (m/s or rad/s).
+    /// Speed `v_s` of the smoothed sign `v/√(v² + v_s²)` (m/s or rad/s): it reaches 0.71 at `v_s`.
     pub friction_smoothing_velocity: [f64; AXES],
     /// Fluid force amplitude on each platform (N).
     pub fluid_amplitude: f64,

@@ -67,12 +67,14 @@ impl Disturbances {
     }
 
     /// Friction force on `axis` moving at `velocity`, acting on the joint
-    /// (opposes the motion): `−(a·tanh(v/v_s) + b·v)` (N or N·m).
+    /// (opposes the motion): `−(a·σ(v) + b·v)` (N or N·m), with the smooth
+    /// sign `σ(v) = v/√(v² + v_s²)` (docs/model.md: why not sgn, why not tanh).
     pub fn friction(&self, axis: usize, velocity: f64, t: f64) -> f64 {
         if !(self.friction_always_on || self.active(t)) {
             return 0.0;
         }
-        let smoothed_sign = (velocity / self.smoothing_velocity[axis]).tanh();
+        let vs = self.smoothing_velocity[axis];
+        let smoothed_sign = velocity / (velocity * velocity + vs * vs).sqrt();
         -(self.coulomb[axis] * smoothed_sign + self.viscous[axis] * velocity)
     }
 

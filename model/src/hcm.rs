@@ -10,25 +10,12 @@
 //! `m` at its centre plus a point mass `m/12` on the vector `p_2 − p_1`.
 //! docs/model.md derives the terms.
 
-use nalgebra::SMatrix;
-
 use crate::config::HcmConfig;
 use crate::dynamics::{JointDynamics, Matrix, MotorSet, Vector};
 use crate::kinematics::{LiftGeometry, SideState, SIDE_JOINTS};
 
-/// Jacobian of one planar mass point: rows x and z, one column per joint.
-type PointJacobian = SMatrix<f64, 2, 6>;
-
-/// Number of configuration-dependent mass points: five per side, one payload.
-const POINTS: usize = 11;
-
-/// A mass point's mass, Jacobian and its time derivative.
-#[derive(Debug, Clone, Copy)]
-struct MassPoint {
-    mass: f64,
-    jacobian: PointJacobian,
-    jacobian_dot: PointJacobian,
-}
+/// A row of a planar Jacobian over the six joints.
+type Row = nalgebra::RowSVector<f64, 6>;
 
 /// The lifting-turnover mechanism's rigid-body model and its six motors.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,8 +35,12 @@ pub struct HcmDynamics {
     tie_stiffness: f64,
     /// Rod torsional stiffness (N·m/rad).
     tie_torsional_stiffness: f64,
+    /// Each side's mass moving with the apex's vertical motion, weighted by
+    /// its share of it: `m_i + (m_a + m_b)/3` (kg).
+    vertical_mass: [f64; 2],
     /// The configuration-independent part of M: carriages, rotors, wheel
-    /// discs and the payload's own rotational inertia.
+    /// discs, the payload's own rotational inertia and the horizontal motion
+    /// of platforms and links.
     constant_mass: Matrix<6>,
     motors: MotorSet<6>,
 }
@@ -75,6 +66,27 @@ impl HcmDynamics {
                 constant_mass[(i, j)] += payload_inertia / 4.0;
             }
         }
+        // Horizontal motion of each side's points is linear in (l_a, l_b):
+        // apex ẋ = (l̇a + l̇b)/2, link centres (3l̇a + l̇b)/4 and (l̇a + 3l̇b)/4,
+        // link spans ±(l̇b − l̇a)/2 carrying m/12 (see the module comment).
+        for (side, (ia, ib, _)) in SIDE_JOINTS.into_iter().enumerate() {
+            let platform = [m.m1, m.m2][side];
+            let rows: [(f64, [f64; 2]); 5] = [
+                (platform, [0.5, 0.5]),
+                (m.m_a, [0.75, 0.25]),
+                (m.m_b, [0.25, 0.75]),
+                (m.m_a / 12.0, [-0.5, 0.5]),
+                (m.m_b / 12.0, [0.5, -0.5]),
+            ];
+            let idx = [ia, ib];
+            for (mass, x) in rows {
+                for r in 0..2 {
+                    for c in 0..2 {
+                        constant_mass[(idx[r], idx[c])] += mass * x[r] * x[c];
+                    }
+                }
+            }
+        }
         let motor_vector = |slider_value: f64, wheel_value: f64| {
             Vector::<6>::from_fn(|i, _| if i < 4 { slider_value } else { wheel_value })
         };
@@ -82,6 +94,9 @@ impl HcmDynamics {
             geometry: LiftGeometry::from_config(config),
             platform_mass: [m.m1, m.m2],
             link_mass: [m.m_a, m.m_b],
+            // Vertical: apex −d (weight 1), link centres −d/2 (weight ¼ of the
+            // squared rate each), link spans −d carrying m/12.
+            vertical_mass: [m.m1, m.m2].map(|platform| platform + (m.m_a + m.m_b) / 3.0),
             payload_mass: m.m_p,
             eccentricity: m.r_l3,
             gravity: config.added.gravity,
@@ -107,82 +122,66 @@ impl HcmDynamics {
         SIDE_JOINTS.map(|(ia, ib, _)| self.geometry.side_state(q[ia], q[ib], qd[ia], qd[ib]))
     }
 
-    /// The configuration-dependent mass points at (q, q̇).
-    fn mass_points(&self, q: &Vector<6>, qd: &Vector<6>) -> [MassPoint; POINTS] {
-        let zero = MassPoint {
-            mass: 0.0,
-            jacobian: PointJacobian::zeros(),
-            jacobian_dot: PointJacobian::zeros(),
-        };
-        let mut points = [zero; POINTS];
-        let sides = self.sides(q, qd);
-        // Apex z-row Jacobian and its derivative per side: z = −d(s).
-        let mut apex_z = [PointJacobian::zeros(); 2];
-        for (side, (st, (ia, ib, _))) in sides.iter().zip(SIDE_JOINTS).enumerate() {
-            let base = side * 5;
-            let mut apex = zero;
-            apex.mass = self.platform_mass[side];
-            apex.jacobian[(0, ia)] = 0.5;
-            apex.jacobian[(0, ib)] = 0.5;
-            apex.jacobian[(1, ia)] = st.dd_ds / 2.0;
-            apex.jacobian[(1, ib)] = -st.dd_ds / 2.0;
-            apex.jacobian_dot[(1, ia)] = st.d2d_ds2 * st.s_dot / 2.0;
-            apex.jacobian_dot[(1, ib)] = -st.d2d_ds2 * st.s_dot / 2.0;
-            apex_z[side] = apex.jacobian;
-            apex_z[side].set_row(0, &nalgebra::RowSVector::<f64, 6>::zeros());
-            let mut z_row_dot = PointJacobian::zeros();
-            z_row_dot.set_row(1, &apex.jacobian_dot.row(1));
-            points[base] = apex;
+    /// `M(q)` and `C(q, q̇)` in one pass.
+    ///
+    /// Every mass point's vertical Jacobian row on a side is a multiple of
+    /// `∂z_apex/∂q` (apex 1, link centres ½, link spans 1), so the side's
+    /// configuration-dependent part is `μ·zᵀz` with `μ = m_i + (m_a + m_b)/3`
+    /// and its Coriolis part `μ·zᵀż`; the payload adds `m_p (JᵀJ, JᵀJ̇)`.
+    pub fn mass_and_coriolis(&self, q: &Vector<6>, qd: &Vector<6>) -> (Matrix<6>, Matrix<6>) {
+        self.mass_and_coriolis_of(&self.sides(q, qd), q, qd)
+    }
 
-            // Link centres: x = (x_slider + x_c)/2, z = −d/2.
-            for (k, (wa, wb)) in [(0.75, 0.25), (0.25, 0.75)].into_iter().enumerate() {
-                let mut centre = zero;
-                centre.mass = self.link_mass[k];
-                centre.jacobian[(0, ia)] = wa;
-                centre.jacobian[(0, ib)] = wb;
-                centre.jacobian[(1, ia)] = apex.jacobian[(1, ia)] / 2.0;
-                centre.jacobian[(1, ib)] = apex.jacobian[(1, ib)] / 2.0;
-                centre.jacobian_dot = z_row_dot / 2.0;
-                points[base + 1 + k] = centre;
-            }
-            // Link spans p_c − p_slider = (±s, −d), carrying m/12.
-            for (k, sign) in [1.0, -1.0].into_iter().enumerate() {
-                let mut span = zero;
-                span.mass = self.link_mass[k] / 12.0;
-                span.jacobian[(0, ia)] = -0.5 * sign;
-                span.jacobian[(0, ib)] = 0.5 * sign;
-                span.jacobian[(1, ia)] = apex.jacobian[(1, ia)];
-                span.jacobian[(1, ib)] = apex.jacobian[(1, ib)];
-                span.jacobian_dot = z_row_dot;
-                points[base + 3 + k] = span;
-            }
+    /// `M`, `C` and `G` in one pass, sharing the kinematics (the form the
+    /// plant and the controllers need every step).
+    pub fn terms(&self, q: &Vector<6>, qd: &Vector<6>) -> (Matrix<6>, Matrix<6>, Vector<6>) {
+        let sides = self.sides(q, qd);
+        let (m, c) = self.mass_and_coriolis_of(&sides, q, qd);
+        (m, c, self.gravity_of(&sides, q))
+    }
+
+    fn mass_and_coriolis_of(
+        &self,
+        sides: &[SideState; 2],
+        q: &Vector<6>,
+        qd: &Vector<6>,
+    ) -> (Matrix<6>, Matrix<6>) {
+        let mut m = self.constant_mass;
+        let mut c = Matrix::<6>::zeros();
+        let mut z_rows = [Row::zeros(); 2];
+        let mut z_dot_rows = [Row::zeros(); 2];
+        for (side, (st, (ia, ib, _))) in sides.iter().zip(SIDE_JOINTS).enumerate() {
+            // Apex z = −d(s), s = s0 + (l_b − l_a)/2.
+            z_rows[side][ia] = st.dd_ds / 2.0;
+            z_rows[side][ib] = -st.dd_ds / 2.0;
+            z_dot_rows[side][ia] = st.d2d_ds2 * st.s_dot / 2.0;
+            z_dot_rows[side][ib] = -st.d2d_ds2 * st.s_dot / 2.0;
+            let mu = self.vertical_mass[side];
+            m += z_rows[side].transpose() * z_rows[side] * mu;
+            c += z_rows[side].transpose() * z_dot_rows[side] * mu;
         }
-        // Payload centre of mass: midpoint of the apexes, offset by the
-        // eccentricity e at turnover angle β = (φ1 + φ2)/2:
-        // X = x̄_c + e sin β, Z = z̄ − e cos β.
+        // Payload centre of mass: the apexes' midpoint offset by the
+        // eccentricity e at β = (φ1 + φ2)/2: X = x̄_c + e sin β, Z = z̄ − e cos β.
         let beta = (q[4] + q[5]) / 2.0;
         let beta_dot = (qd[4] + qd[5]) / 2.0;
         let (sin_b, cos_b) = beta.sin_cos();
         let e = self.eccentricity;
-        let mut payload = zero;
-        payload.mass = self.payload_mass;
-        for i in 0..4 {
-            payload.jacobian[(0, i)] = 0.25;
-        }
-        for side in 0..2 {
-            for i in 0..4 {
-                payload.jacobian[(1, i)] += apex_z[side][(1, i)] / 2.0;
-                payload.jacobian_dot[(1, i)] += points[side * 5].jacobian_dot[(1, i)] / 2.0;
-            }
-        }
-        for i in 4..6 {
-            payload.jacobian[(0, i)] = e * cos_b / 2.0;
-            payload.jacobian[(1, i)] = e * sin_b / 2.0;
-            payload.jacobian_dot[(0, i)] = -e * sin_b * beta_dot / 2.0;
-            payload.jacobian_dot[(1, i)] = e * cos_b * beta_dot / 2.0;
-        }
-        points[10] = payload;
-        points
+        let mut x_row = Row::from_element(0.25);
+        x_row[4] = e * cos_b / 2.0;
+        x_row[5] = e * cos_b / 2.0;
+        let mut x_dot_row = Row::zeros();
+        x_dot_row[4] = -e * sin_b * beta_dot / 2.0;
+        x_dot_row[5] = x_dot_row[4];
+        let mut z_row = (z_rows[0] + z_rows[1]) / 2.0;
+        z_row[4] = e * sin_b / 2.0;
+        z_row[5] = z_row[4];
+        let mut z_dot_row = (z_dot_rows[0] + z_dot_rows[1]) / 2.0;
+        z_dot_row[4] = e * cos_b * beta_dot / 2.0;
+        z_dot_row[5] = z_dot_row[4];
+        let mp = self.payload_mass;
+        m += (x_row.transpose() * x_row + z_row.transpose() * z_row) * mp;
+        c += (x_row.transpose() * x_dot_row + z_row.transpose() * z_dot_row) * mp;
+        (m, c)
     }
 
     /// Potential energy `V(q)`: gravity plus the tie springs (J). Zero at the
@@ -215,7 +214,8 @@ impl HcmDynamics {
 
     /// Inverse dynamics: the joint forces `M q̈ + C q̇ + G` (N, N·m).
     pub fn inverse_dynamics(&self, q: &Vector<6>, qd: &Vector<6>, qdd: &Vector<6>) -> Vector<6> {
-        self.mass_matrix(q) * qdd + self.coriolis_matrix(q, qd) * qd + self.gravity(q)
+        let (m, c, g) = self.terms(q, qd);
+        m * qdd + c * qd + g
     }
 
     /// Forward dynamics: `q̈ = M⁻¹ (f − C q̇ − G)` for joint forces `f`.
@@ -226,31 +226,34 @@ impl HcmDynamics {
         qd: &Vector<6>,
         f: &Vector<6>,
     ) -> Option<Vector<6>> {
-        let rhs = f - self.coriolis_matrix(q, qd) * qd - self.gravity(q);
-        let cholesky = self.mass_matrix(q).cholesky()?;
+        let (m, c, g) = self.terms(q, qd);
+        let rhs = f - c * qd - g;
+        let cholesky = m.cholesky()?;
         Some(cholesky.solve(&rhs))
     }
 }
 
 impl JointDynamics<6> for HcmDynamics {
     fn mass_matrix(&self, q: &Vector<6>) -> Matrix<6> {
-        let mut m = self.constant_mass;
-        for point in self.mass_points(q, &Vector::<6>::zeros()) {
-            m += point.jacobian.transpose() * point.jacobian * point.mass;
-        }
-        m
+        self.mass_and_coriolis(q, &Vector::<6>::zeros()).0
     }
 
     fn coriolis_matrix(&self, q: &Vector<6>, qd: &Vector<6>) -> Matrix<6> {
-        let mut c = Matrix::<6>::zeros();
-        for point in self.mass_points(q, qd) {
-            c += point.jacobian.transpose() * point.jacobian_dot * point.mass;
-        }
-        c
+        self.mass_and_coriolis(q, qd).1
     }
 
     fn gravity(&self, q: &Vector<6>) -> Vector<6> {
-        let sides = self.sides(q, &Vector::<6>::zeros());
+        self.gravity_of(&self.sides(q, &Vector::<6>::zeros()), q)
+    }
+
+    fn motors(&self) -> &MotorSet<6> {
+        &self.motors
+    }
+}
+
+impl HcmDynamics {
+    /// `G = ∂V/∂q` from precomputed side kinematics.
+    fn gravity_of(&self, sides: &[SideState; 2], q: &Vector<6>) -> Vector<6> {
         let mut g = Vector::<6>::zeros();
         let mut depth_grad = [Vector::<6>::zeros(); 2];
         for (side, (st, (ia, ib, _))) in sides.iter().zip(SIDE_JOINTS).enumerate() {
@@ -279,9 +282,5 @@ impl JointDynamics<6> for HcmDynamics {
         g[4] += torsion;
         g[5] -= torsion;
         g
-    }
-
-    fn motors(&self) -> &MotorSet<6> {
-        &self.motors
     }
 }

@@ -169,7 +169,9 @@ pub struct Plant {
     voltage_limit: Option<f64>,
     step: f64,
     state: PlantState,
-    last: AppliedDisturbances,
+    /// Time at the end of the last advance and the voltage then applied.
+    last_t: f64,
+    last_u: Vector<AXES>,
 }
 
 impl Plant {
@@ -192,7 +194,8 @@ impl Plant {
                 .then_some(config.drive.voltage_limit),
             step: 1.0 / config.plant.plant_rate_hz,
             state: PlantState::default(),
-            last: AppliedDisturbances::default(),
+            last_t: 0.0,
+            last_u: Vector::<AXES>::zeros(),
         }
     }
 
@@ -248,9 +251,11 @@ impl Plant {
         self.step
     }
 
-    /// What acted on the plant at the end of the last advance.
-    pub fn applied_disturbances(&self) -> &AppliedDisturbances {
-        &self.last
+    /// What acts on the plant at the end of the last advance (computed on
+    /// request from the current state, the time and the held voltage, so
+    /// advancing costs nothing extra when nobody asks).
+    pub fn applied_disturbances(&self) -> AppliedDisturbances {
+        self.report(self.last_t, &self.last_u)
     }
 
     /// Advances from `t_start` by `duration` seconds holding the motor
@@ -268,7 +273,8 @@ impl Plant {
             x = self.rk4_step(&x, &u, t, h);
         }
         self.state = x;
-        self.last = self.report(t_start + duration, &u);
+        self.last_t = t_start + duration;
+        self.last_u = u;
     }
 
     /// One RK4 step of size `h` from time `t`.

@@ -152,3 +152,79 @@ fn travel_axis_is_a_constant_mass_with_reflected_rotor() {
     assert_eq!(left.gravity(&q), Vector::<1>::zeros());
     assert!((left.motors().torque_gain[0] - motor.n * motor.kt).abs() < 1e-12);
 }
+
+/// Kinetic energy of the bodies computed from scratch: positions of every
+/// body in the plane of its side, velocities by central differences along
+/// q̇ (test only), uniform links as `m/6 (v1² + v1·v2 + v2²)`, and the
+/// constant rotational terms (rotors, wheel discs, payload about its axis).
+fn bodies_kinetic_energy(config: &HcmConfig, q: &Vector<6>, qd: &Vector<6>) -> f64 {
+    let m = &config.mechanism;
+    let s0 = config.home_half_spread();
+    // Positions (x, z) of: slider a, slider b, apex, per side; payload centre.
+    let positions = |q: &Vector<6>| {
+        let side = |la: f64, lb: f64| {
+            let s = s0 + (lb - la) / 2.0;
+            let d = (m.L1 * m.L1 - s * s).sqrt();
+            [[la - s0, 0.0], [lb + s0, 0.0], [(la + lb) / 2.0, -d]]
+        };
+        let left = side(q[0], q[1]);
+        let right = side(q[2], q[3]);
+        let beta = (q[4] + q[5]) / 2.0;
+        let payload = [
+            (left[2][0] + right[2][0]) / 2.0 + m.r_l3 * beta.sin(),
+            (left[2][1] + right[2][1]) / 2.0 - m.r_l3 * beta.cos(),
+        ];
+        (left, right, payload)
+    };
+    let h = 1e-6;
+    let (lp, rp, pp) = positions(&(q + qd * h));
+    let (lm, rm, pm) = positions(&(q - qd * h));
+    let vel = |a: [f64; 2], b: [f64; 2]| [(a[0] - b[0]) / (2.0 * h), (a[1] - b[1]) / (2.0 * h)];
+    let dot = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
+    let mut t = 0.0;
+    for (side, (p, n)) in [(lp, lm), (rp, rm)].into_iter().enumerate() {
+        let va = vel(p[0], n[0]);
+        let vb = vel(p[1], n[1]);
+        let vc = vel(p[2], n[2]);
+        let carriages = if side == 0 {
+            [m.m_l1, m.m_l2]
+        } else {
+            [m.m_l3, m.m_l4]
+        };
+        let platform = if side == 0 { m.m1 } else { m.m2 };
+        t += 0.5 * carriages[0] * dot(va, va) + 0.5 * carriages[1] * dot(vb, vb);
+        t += 0.5 * platform * dot(vc, vc);
+        t += m.m_a / 6.0 * (dot(va, va) + dot(va, vc) + dot(vc, vc));
+        t += m.m_b / 6.0 * (dot(vb, vb) + dot(vb, vc) + dot(vc, vc));
+    }
+    let vp = vel(pp, pm);
+    t += 0.5 * m.m_p * dot(vp, vp);
+    let beta_dot = (qd[4] + qd[5]) / 2.0;
+    t += 0.5 * m.m_p * (m.b * m.b + m.c * m.c) / 12.0 * beta_dot * beta_dot;
+    let slider = &config.motors.slider;
+    let wheel = &config.motors.wheel;
+    for k in 0..4 {
+        t += 0.5 * slider.n * slider.n * slider.rotor_inertia * qd[k] * qd[k];
+    }
+    for k in 4..6 {
+        let disc = 0.5 * config.added.active_wheel_mass * m.r2 * m.r2;
+        t += 0.5 * (wheel.n * wheel.n * wheel.rotor_inertia + disc) * qd[k] * qd[k];
+    }
+    t
+}
+
+#[test]
+fn mass_matrix_matches_the_bodies_kinetic_energy() {
+    let (config, model) = model();
+    let mut rng = SplitMix64::new(5);
+    for _ in 0..300 {
+        let q = random_q(&mut rng, &config);
+        let qd = random_qd(&mut rng);
+        let expected = bodies_kinetic_energy(&config, &q, &qd);
+        let actual = model.kinetic_energy(&q, &qd);
+        assert!(
+            (actual - expected).abs() < 1e-7 * expected,
+            "½q̇ᵀMq̇ = {actual}, bodies give {expected} at q = {q}"
+        );
+    }
+}
