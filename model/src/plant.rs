@@ -259,12 +259,22 @@ impl Plant {
     }
 
     /// Advances from `t_start` by `duration` seconds holding the motor
-    /// voltages `u` (V), in RK4 steps of at most the configured step.
+    /// voltages `u` (V), in equal RK4 steps of about the configured step
+    /// (`duration` / step rounded, at least one). A `duration` that is not a
+    /// positive finite number leaves the plant as it is; a non-finite
+    /// voltage is applied as 0 V (an amplifier cannot output NaN).
     pub fn advance(&mut self, u: &[f64; AXES], t_start: f64, duration: f64) {
-        let mut u = Vector::<AXES>::from_column_slice(u);
-        if let Some(limit) = self.voltage_limit {
-            u = u.map(|v| v.clamp(-limit, limit));
+        if !(duration.is_finite() && duration > 0.0 && t_start.is_finite()) {
+            return;
         }
+        let limit = self.voltage_limit.unwrap_or(f64::INFINITY);
+        let u = Vector::<AXES>::from_fn(|k, _| {
+            if u[k].is_finite() {
+                u[k].clamp(-limit, limit)
+            } else {
+                0.0
+            }
+        });
         let steps = ((duration / self.step).round() as usize).max(1);
         let h = duration / steps as f64;
         let mut x = self.state;

@@ -248,3 +248,104 @@ fn amplifier_clamps_the_voltage() {
     assert_eq!(u[0], config.drive.voltage_limit);
     assert_eq!(u[1], -config.drive.voltage_limit);
 }
+
+#[test]
+fn bad_advance_arguments_leave_the_plant_usable() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(&config, PlantOptions::from_config(&config));
+    plant.set_state(plant.rest_state(&Vector::<AXES>::zeros()));
+    let before = *plant.state();
+    plant.advance(&[1.0; AXES], 0.0, -1e-3);
+    plant.advance(&[1.0; AXES], 0.0, f64::NAN);
+    plant.advance(&[1.0; AXES], f64::INFINITY, 1e-3);
+    assert_eq!(
+        *plant.state(),
+        before,
+        "non-positive or non-finite times are no-ops"
+    );
+    plant.advance(&[f64::NAN; AXES], 0.0, 1e-3);
+    assert!(plant.state().q.iter().all(|v| v.is_finite()));
+    assert_eq!(
+        plant.applied_disturbances().u_applied,
+        Vector::<AXES>::zeros()
+    );
+}
+
+#[test]
+fn electromechanical_power_balances_with_si_consistent_motors() {
+    // With KE = Kt (SI: V·s/rad = N·m/A) the motor converts power without
+    // loss: d/dt (mechanical energy + ½ L i²) = u·i − R i². Integrating the
+    // right-hand side alongside checks the signs of the torque and back-EMF
+    // coupling and the armature equation of every axis.
+    let mut config = HcmConfig::shipped();
+    for motor in [
+        &mut config.motors.slider,
+        &mut config.motors.wheel,
+        &mut config.motors.travel,
+    ] {
+        motor.ke = motor.kt;
+    }
+    let mut plant = Plant::new(&config, quiet(0.0));
+    let q0 = Vector::<AXES>::from_column_slice(&[0.02, -0.01, 0.015, -0.012, 0.3, 0.25, 0.0, 0.1]);
+    plant.set_state(plant.rest_state(&q0));
+    let u = [3.0, -2.0, 2.5, -3.0, 1.0, 1.5, 2.0, -2.0];
+    let energy = |plant: &Plant| {
+        let x = plant.state();
+        let motors = plant.true_hcm().motors();
+        let mut e = mechanical_energy(plant, &config);
+        for k in 0..AXES {
+            let l = if k < 6 {
+                motors.inductance[k]
+            } else {
+                config.motors.travel.inductance
+            };
+            e += 0.5 * l * x.i[k] * x.i[k];
+        }
+        e
+    };
+    let resistance = |k: usize| {
+        if k < 6 {
+            plant_resistance(&config, k)
+        } else {
+            config.motors.travel.resistance
+        }
+    };
+    let net_power = |x: &PlantState| -> f64 {
+        (0..AXES)
+            .map(|k| u[k] * x.i[k] - resistance(k) * x.i[k] * x.i[k])
+            .sum()
+    };
+    let e0 = energy(&plant);
+    // Steps of 10 µs (one RK4 step each) so that the test's own trapezoid
+    // quadrature of the power, O((h/τ)²) with τ = L/R ≈ 1.75 ms, is far
+    // below the bound (at 100 µs steps the error is 1.6e-4 of the energy
+    // exchanged, at 10 µs 1.6e-6: it falls as h², so it is the quadrature).
+    let step = 0.1 / config.plant.plant_rate_hz;
+    let mut supplied = 0.0;
+    let mut throughput = 0.0;
+    let mut worst: f64 = 0.0;
+    for k in 0..50_000 {
+        let p0 = net_power(plant.state());
+        plant.advance(&u, k as f64 * step, step);
+        let p1 = net_power(plant.state());
+        supplied += 0.5 * (p0 + p1) * step;
+        throughput += 0.5 * (p0.abs() + p1.abs()) * step;
+        worst = worst.max((energy(&plant) - e0 - supplied).abs());
+    }
+    assert!(
+        throughput > 1.0,
+        "the test must move energy ({throughput} J)"
+    );
+    assert!(
+        worst < 1e-5 * throughput,
+        "energy balance error {worst:e} J of {throughput} J exchanged"
+    );
+}
+
+fn plant_resistance(config: &HcmConfig, k: usize) -> f64 {
+    if k < 4 {
+        config.motors.slider.resistance
+    } else {
+        config.motors.wheel.resistance
+    }
+}
