@@ -6,6 +6,8 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use crate::seeded::SplitMix64;
+
 /// The shipped parameter file, embedded so tests and the demo need no files.
 pub const SHIPPED_HCM_TOML: &str = include_str!("../../config/hcm.toml");
 /// The name reported in errors about the embedded parameter file.
@@ -506,15 +508,13 @@ impl HcmConfig {
     }
 
     /// The "true" machine: this configuration with the inertial, stiffness and
-    /// motor parameters moved by `fraction` in the direction `pattern` gives.
-    /// Geometry, sensors, drive and disturbance settings stay nominal.
+    /// motor parameters moved by `fraction` as `pattern` says. Geometry,
+    /// sensors, drive and disturbance settings stay nominal.
     pub fn deviated(&self, fraction: f64, pattern: DeviationPattern) -> HcmConfig {
         let mut c = self.clone();
-        let sign = pattern.sign();
-        let up = 1.0 + sign * fraction;
-        let down = 1.0 - sign * fraction;
+        let mut draw = DeviationDraw::new(pattern, fraction);
         let m = &mut c.mechanism;
-        for mass in [
+        for value in [
             &mut m.m_p,
             &mut m.m_l1,
             &mut m.m_l2,
@@ -525,25 +525,71 @@ impl HcmConfig {
             &mut m.m_a,
             &mut m.m_b,
             &mut m.r_l3,
+            &mut c.added.active_wheel_mass,
+            &mut c.added.travel_carriage_mass,
+            &mut c.added.tie_stiffness,
+            &mut c.added.tie_torsional_stiffness,
         ] {
-            *mass *= up;
+            *value *= draw.factor(Harder::WhenLarger);
         }
-        c.added.active_wheel_mass *= up;
-        c.added.travel_carriage_mass *= up;
-        c.added.tie_stiffness *= up;
-        c.added.tie_torsional_stiffness *= up;
         for motor in [
             &mut c.motors.slider,
             &mut c.motors.wheel,
             &mut c.motors.travel,
         ] {
-            motor.rotor_inertia *= up;
-            motor.kt *= down;
-            motor.inductance *= up;
-            motor.resistance *= up;
-            motor.ke *= up;
+            motor.rotor_inertia *= draw.factor(Harder::WhenLarger);
+            motor.kt *= draw.factor(Harder::WhenSmaller);
+            motor.inductance *= draw.factor(Harder::WhenLarger);
+            motor.resistance *= draw.factor(Harder::WhenLarger);
+            motor.ke *= draw.factor(Harder::WhenLarger);
         }
         c
+    }
+}
+
+/// Which way a parameter change makes the machine harder to control.
+#[derive(Debug, Clone, Copy)]
+enum Harder {
+    WhenLarger,
+    WhenSmaller,
+}
+
+/// The factors of one deviation, parameter by parameter.
+struct DeviationDraw {
+    pattern: DeviationPattern,
+    fraction: f64,
+    rng: SplitMix64,
+}
+
+impl DeviationDraw {
+    fn new(pattern: DeviationPattern, fraction: f64) -> Self {
+        let seed = match pattern {
+            DeviationPattern::Seeded(seed) => seed,
+            _ => 0,
+        };
+        Self {
+            pattern,
+            fraction,
+            rng: SplitMix64::new(seed),
+        }
+    }
+
+    /// The next parameter's factor.
+    fn factor(&mut self, harder: Harder) -> f64 {
+        let adverse = match harder {
+            Harder::WhenLarger => 1.0,
+            Harder::WhenSmaller => -1.0,
+        };
+        let direction = match self.pattern {
+            DeviationPattern::Adverse => adverse,
+            DeviationPattern::Favourable => -adverse,
+            DeviationPattern::Seeded(_) => 2.0 * self.next_unit() - 1.0,
+        };
+        1.0 + self.fraction * direction
+    }
+
+    fn next_unit(&mut self) -> f64 {
+        self.rng.unit()
     }
 }
 
@@ -556,13 +602,7 @@ pub enum DeviationPattern {
     Adverse,
     /// The opposite of [`DeviationPattern::Adverse`].
     Favourable,
-}
-
-impl DeviationPattern {
-    fn sign(self) -> f64 {
-        match self {
-            DeviationPattern::Adverse => 1.0,
-            DeviationPattern::Favourable => -1.0,
-        }
-    }
+    /// Each parameter independently by `fraction · (2u − 1)`, u uniform in
+    /// [0, 1) from a SplitMix64 stream with this seed (reproducible).
+    Seeded(u64),
 }

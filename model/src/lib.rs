@@ -11,6 +11,7 @@ pub mod dynamics;
 pub mod hcm;
 pub mod kinematics;
 pub mod plant;
+pub mod seeded;
 pub mod sensors;
 pub mod trajectory;
 pub mod travel;

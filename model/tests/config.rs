@@ -167,3 +167,39 @@ fn deviation_follows_the_documented_pattern() {
     let f = c.deviated(0.1, hcm_model::DeviationPattern::Favourable);
     assert!((f.mechanism.m_p - 22.5).abs() < 1e-12);
 }
+
+#[test]
+fn seeded_deviation_is_reproducible_and_bounded() {
+    use hcm_model::DeviationPattern::Seeded;
+    let c = HcmConfig::shipped();
+    let a = c.deviated(0.1, Seeded(7));
+    assert_eq!(a, c.deviated(0.1, Seeded(7)), "same seed, same machine");
+    assert_ne!(
+        a,
+        c.deviated(0.1, Seeded(8)),
+        "another seed, another machine"
+    );
+    let pairs = [
+        (a.mechanism.m_p, c.mechanism.m_p),
+        (a.mechanism.m_l4, c.mechanism.m_l4),
+        (a.added.tie_stiffness, c.added.tie_stiffness),
+        (a.motors.slider.kt, c.motors.slider.kt),
+        (a.motors.wheel.resistance, c.motors.wheel.resistance),
+        (a.motors.travel.ke, c.motors.travel.ke),
+    ];
+    let mut signs = (0, 0);
+    for (deviated, nominal) in pairs {
+        let ratio = deviated / nominal;
+        assert!((0.9..=1.1).contains(&ratio), "ratio {ratio} outside ±10 %");
+        if ratio > 1.0 {
+            signs.0 += 1
+        } else {
+            signs.1 += 1
+        }
+    }
+    assert!(
+        signs.0 > 0 && signs.1 > 0,
+        "a draw goes both ways: {signs:?}"
+    );
+    assert_eq!(a.mechanism.L1, c.mechanism.L1, "geometry stays nominal");
+}
