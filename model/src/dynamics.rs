@@ -45,4 +45,15 @@ pub trait JointDynamics<const N: usize> {
     fn gravity(&self, q: &Vector<N>) -> Vector<N>;
     /// The motors driving the joints.
     fn motors(&self) -> &MotorSet<N>;
+
+    /// `(M(q), C(q, q̇), G(q))` together. Models that share work between the
+    /// three (the HCM's kinematics) override this; it is what a controller
+    /// or a plant calls once per step.
+    fn terms(&self, q: &Vector<N>, qd: &Vector<N>) -> (Matrix<N>, Matrix<N>, Vector<N>) {
+        (
+            self.mass_matrix(q),
+            self.coriolis_matrix(q, qd),
+            self.gravity(q),
+        )
+    }
 }

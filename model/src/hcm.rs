@@ -132,14 +132,6 @@ impl HcmDynamics {
         self.mass_and_coriolis_of(&self.sides(q, qd), q, qd)
     }
 
-    /// `M`, `C` and `G` in one pass, sharing the kinematics (the form the
-    /// plant and the controllers need every step).
-    pub fn terms(&self, q: &Vector<6>, qd: &Vector<6>) -> (Matrix<6>, Matrix<6>, Vector<6>) {
-        let sides = self.sides(q, qd);
-        let (m, c) = self.mass_and_coriolis_of(&sides, q, qd);
-        (m, c, self.gravity_of(&sides, q))
-    }
-
     fn mass_and_coriolis_of(
         &self,
         sides: &[SideState; 2],
@@ -248,6 +240,13 @@ impl JointDynamics<6> for HcmDynamics {
 
     fn motors(&self) -> &MotorSet<6> {
         &self.motors
+    }
+
+    /// `M`, `C` and `G` in one pass, sharing the kinematics.
+    fn terms(&self, q: &Vector<6>, qd: &Vector<6>) -> (Matrix<6>, Matrix<6>, Vector<6>) {
+        let sides = self.sides(q, qd);
+        let (m, c) = self.mass_and_coriolis_of(&sides, q, qd);
+        (m, c, self.gravity_of(&sides, q))
     }
 }
 

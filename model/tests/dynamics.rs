@@ -228,3 +228,24 @@ fn mass_matrix_matches_the_bodies_kinetic_energy() {
         );
     }
 }
+
+#[test]
+fn terms_equal_the_three_separate_evaluations() {
+    let (config, model) = model();
+    let mut rng = SplitMix64::new(6);
+    for _ in 0..100 {
+        let q = random_q(&mut rng, &config);
+        let qd = random_qd(&mut rng);
+        let (m, c, g) = model.terms(&q, &qd);
+        assert_eq!(m, model.mass_matrix(&q));
+        assert_eq!(c, model.coriolis_matrix(&q, &qd));
+        assert_eq!(g, model.gravity(&q));
+    }
+    // The trait's default for a model that does not override it.
+    let axis = TravelAxis::from_config(&config, 0);
+    let (m, c, g) = axis.terms(&Vector::<1>::new(0.1), &Vector::<1>::new(0.2));
+    assert_eq!(
+        (m[(0, 0)], c[(0, 0)], g[0]),
+        (axis.effective_mass(), 0.0, 0.0)
+    );
+}
