@@ -169,7 +169,9 @@ pub struct Plant {
     voltage_limit: Option<f64>,
     step: f64,
     state: PlantState,
-    last: AppliedDisturbances,
+    /// Time at the end of the last advance and the voltage then applied.
+    last_t: f64,
+    last_u: Vector<AXES>,
 }
 
 impl Plant {
@@ -192,7 +194,8 @@ impl Plant {
                 .then_some(config.drive.voltage_limit),
             step: 1.0 / config.plant.plant_rate_hz,
             state: PlantState::default(),
-            last: AppliedDisturbances::default(),
+            last_t: 0.0,
+            last_u: Vector::<AXES>::zeros(),
         }
     }
 
@@ -248,18 +251,30 @@ impl Plant {
         self.step
     }
 
-    /// What acted on the plant at the end of the last advance.
-    pub fn applied_disturbances(&self) -> &AppliedDisturbances {
-        &self.last
+    /// What acts on the plant at the end of the last advance (computed on
+    /// request from the current state, the time and the held voltage, so
+    /// advancing costs nothing extra when nobody asks).
+    pub fn applied_disturbances(&self) -> AppliedDisturbances {
+        self.report(self.last_t, &self.last_u)
     }
 
     /// Advances from `t_start` by `duration` seconds holding the motor
-    /// voltages `u` (V), in RK4 steps of at most the configured step.
+    /// voltages `u` (V), in equal RK4 steps of about the configured step
+    /// (`duration` / step rounded, at least one). A `duration` that is not a
+    /// positive finite number leaves the plant as it is; a non-finite
+    /// voltage is applied as 0 V (an amplifier cannot output NaN).
     pub fn advance(&mut self, u: &[f64; AXES], t_start: f64, duration: f64) {
-        let mut u = Vector::<AXES>::from_column_slice(u);
-        if let Some(limit) = self.voltage_limit {
-            u = u.map(|v| v.clamp(-limit, limit));
+        if !(duration.is_finite() && duration > 0.0 && t_start.is_finite()) {
+            return;
         }
+        let limit = self.voltage_limit.unwrap_or(f64::INFINITY);
+        let u = Vector::<AXES>::from_fn(|k, _| {
+            if u[k].is_finite() {
+                u[k].clamp(-limit, limit)
+            } else {
+                0.0
+            }
+        });
         let steps = ((duration / self.step).round() as usize).max(1);
         let h = duration / steps as f64;
         let mut x = self.state;
@@ -268,7 +283,8 @@ impl Plant {
             x = self.rk4_step(&x, &u, t, h);
         }
         self.state = x;
-        self.last = self.report(t_start + duration, &u);
+        self.last_t = t_start + duration;
+        self.last_u = u;
     }
 
     /// One RK4 step of size `h` from time `t`.
