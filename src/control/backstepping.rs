@@ -1,0 +1,303 @@
+//! The backstepping family of the paper, on the physical model
+//! `M q̈ + C q̇ + G = K i + d1`, `L i̇ + R i + Kb q̇ = u + d2`:
+//! BC (eq. 46), ABSMC (eq. 47) and ABSMC+NDO (eqs. 14–38, gains eq. 48).
+//!
+//! The paper writes the law for the row-scaled model `(nKt)⁻¹M`, whose
+//! inertia matrix is not symmetric when joints have different motors. Here
+//! the physical symmetric `M` is kept and the Lyapunov functions are weighted
+//! by `K = diag(n·Kt)` (`V = ½ z1ᵀK z1 + ½ z2ᵀM z2 + ½ sᵀK s + …`); the law
+//! that results is the paper's law with the paper's gains, every term in the
+//! paper's units (α2 and z3 in A, the `L̂(…)` bracket in A/s):
+//!
+//! ```text
+//! α1 = q̇d − c1 z1,                          z2 = q̇ − α1
+//! α2 = K⁻¹(C α1 + G + M α̇1 − d̂1) − c2 z2 − z1,   z3 = i − α2
+//! s  = k z2 + z3
+//! u  = R i + Kb q̇ − d̂2 + L (α̇2 − k ż2 − z2 − h s − δ̂ sw(s))     (ABSMC[+NDO])
+//! u  = R i + Kb q̇       + L (α̇2 − z2 − c3 z3)                     (BC)
+//! δ̂̇ = λ |s|  (per joint; frozen while the joint's voltage is clamped)
+//! ```
+//!
+//! `ż2 = q̈ − α̇1` takes `q̈` from the nominal model with `d̂1`; `α̇2` is the
+//! derivative of `α2` along that motion (see [`AlphaDot`]).
+
+use hcm_model::{JointDynamics, Matrix, Vector};
+
+use super::gains::{AlphaDot, ControllerConfig, ControllerGains, GainError, SlidingGains};
+use super::ndo::{Ndo, NdoSample};
+use super::sliding::{adapt, switch};
+use super::{Controller, Desired, Diagnostics, Measurement, Output};
+
+/// The nominal model evaluated at one state.
+struct ModelAt<const N: usize> {
+    mass: Matrix<N>,
+    coriolis: Matrix<N>,
+    gravity: Vector<N>,
+}
+
+/// Where `α2` is evaluated: the state and the desired trajectory.
+#[derive(Clone, Copy)]
+struct CommandPoint<const N: usize> {
+    q: Vector<N>,
+    v: Vector<N>,
+    qd: Vector<N>,
+    vd: Vector<N>,
+    ad: Vector<N>,
+}
+
+/// BC, ABSMC or ABSMC+NDO on a nominal model `D` with `N` joints.
+#[derive(Debug, Clone)]
+pub struct BacksteppingController<D, const N: usize> {
+    model: D,
+    config: ControllerConfig<N>,
+    torque_gain: Vector<N>,
+    inductance: Vector<N>,
+    resistance: Vector<N>,
+    back_emf: Vector<N>,
+    ndo: Option<Ndo<N>>,
+    delta: Vector<N>,
+    applied: Vector<N>,
+    filter: Option<(Vector<N>, Vector<N>)>,
+}
+
+impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
+    /// A controller on the nominal `model`; fails if a gain is invalid.
+    pub fn new(model: D, config: ControllerConfig<N>) -> Result<Self, GainError> {
+        config.validate()?;
+        let motors = *model.motors();
+        let mut controller = Self {
+            model,
+            config,
+            torque_gain: motors.torque_gain,
+            inductance: motors.inductance,
+            resistance: motors.resistance,
+            back_emf: motors.back_emf,
+            ndo: None,
+            delta: Vector::zeros(),
+            applied: Vector::zeros(),
+            filter: None,
+        };
+        controller.install_gains();
+        controller.reset();
+        Ok(controller)
+    }
+
+    fn install_gains(&mut self) {
+        match &self.config.gains {
+            ControllerGains::AbsmcNdo { observer, .. } => match &mut self.ndo {
+                Some(ndo) => {
+                    ndo.mechanical.set_rate(observer.p2.0);
+                    ndo.electrical.set_rate(observer.p3.0);
+                }
+                None => self.ndo = Some(Ndo::new(observer.p2.0, observer.p3.0)),
+            },
+            _ => self.ndo = None,
+        }
+    }
+
+    /// Replaces the gains (e.g. `gains.set` from the operator socket) and the
+    /// rest of the configuration; observer estimates and `δ̂` are kept while
+    /// the law keeps them. Invalid gains leave the controller unchanged.
+    pub fn set_config(&mut self, config: ControllerConfig<N>) -> Result<(), GainError> {
+        config.validate()?;
+        self.config = config;
+        self.install_gains();
+        Ok(())
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &ControllerConfig<N> {
+        &self.config
+    }
+
+    /// The nominal model.
+    pub fn model(&self) -> &D {
+        &self.model
+    }
+
+    fn sliding(&self) -> Option<&SlidingGains<N>> {
+        match &self.config.gains {
+            ControllerGains::Bc(_) => None,
+            ControllerGains::Absmc(g) => Some(g),
+            ControllerGains::AbsmcNdo { sliding, .. } => Some(sliding),
+        }
+    }
+
+    fn position_gains(&self) -> (&Vector<N>, &Vector<N>) {
+        match &self.config.gains {
+            ControllerGains::Bc(g) => (&g.c1.0, &g.c2.0),
+            ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
+                (&g.c1.0, &g.c2.0)
+            }
+        }
+    }
+
+    fn evaluate(&self, q: &Vector<N>, v: &Vector<N>) -> ModelAt<N> {
+        ModelAt {
+            mass: self.model.mass_matrix(q),
+            coriolis: self.model.coriolis_matrix(q, v),
+            gravity: self.model.gravity(q),
+        }
+    }
+
+    /// `α2` at `point` with the model evaluated there; `d1_force` is `d̂1`.
+    fn command(&self, at: &ModelAt<N>, point: &CommandPoint<N>, d1_force: &Vector<N>) -> Vector<N> {
+        let (c1, c2) = self.position_gains();
+        let z1 = point.q - point.qd;
+        let alpha1 = point.vd - c1.component_mul(&z1);
+        let alpha1_dot = point.ad - c1.component_mul(&(point.v - point.vd));
+        let force = at.coriolis * alpha1 + at.gravity + at.mass * alpha1_dot - d1_force;
+        force.component_div(&self.torque_gain) - c2.component_mul(&(point.v - alpha1)) - z1
+    }
+
+    /// `α2` with the model evaluated at `point`.
+    fn command_at(&self, point: &CommandPoint<N>, d1_force: &Vector<N>) -> Vector<N> {
+        let at = self.evaluate(&point.q, &point.v);
+        self.command(&at, point, d1_force)
+    }
+
+    /// The command-filter state after one period driven by `alpha2`.
+    fn filtered(&mut self, alpha2: &Vector<N>, bandwidth: f64, damping: f64, dt: f64) -> (Vector<N>, Vector<N>) {
+        let (mut x, mut xd) = self.filter.unwrap_or((*alpha2, Vector::zeros()));
+        // Semi-implicit Euler in sub-steps short enough (ω·h ≤ 0.05) to keep
+        // the filter's poles where the continuous design puts them.
+        let substeps = ((bandwidth * dt / 0.05).ceil() as usize).max(1);
+        let h = dt / substeps as f64;
+        for _ in 0..substeps {
+            xd += ((alpha2 - x) * (bandwidth * bandwidth) - xd * (2.0 * damping * bandwidth)) * h;
+            x += xd * h;
+        }
+        self.filter = Some((x, xd));
+        (x, xd)
+    }
+}
+
+impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingController<D, N> {
+    fn step(&mut self, measured: &Measurement<N>, desired: &Desired<N>, dt: f64) -> Output<N> {
+        let (q, v, i) = (measured.position, measured.velocity, measured.current);
+        let at = self.evaluate(&q, &v);
+
+        let (d1_force, d2_volts) = match &mut self.ndo {
+            Some(ndo) => {
+                let sample = NdoSample {
+                    mechanical_momentum: at.mass * v,
+                    mechanical_known: self.torque_gain.component_mul(&i)
+                        + at.coriolis.transpose() * v
+                        - at.gravity,
+                    electrical_momentum: self.inductance.component_mul(&i),
+                    electrical_known: -self.resistance.component_mul(&i)
+                        - self.back_emf.component_mul(&v),
+                };
+                ndo.update(&sample, &self.applied, dt)
+            }
+            None => (Vector::zeros(), Vector::zeros()),
+        };
+
+        let (c1, c2) = self.position_gains();
+        let z1 = q - desired.position;
+        let alpha1 = desired.velocity - c1.component_mul(&z1);
+        let alpha1_dot = desired.acceleration - c1.component_mul(&(v - desired.velocity));
+        let z2 = v - alpha1;
+        let _ = c2;
+
+        // q̈ from the nominal model with d̂1 (zero without the observer).
+        let force = self.torque_gain.component_mul(&i) + d1_force - at.coriolis * v - at.gravity;
+        let acceleration = at
+            .mass
+            .cholesky()
+            .map(|m| m.solve(&force))
+            .unwrap_or_else(Vector::zeros);
+
+        let centre = CommandPoint {
+            q,
+            v,
+            qd: desired.position,
+            vd: desired.velocity,
+            ad: desired.acceleration,
+        };
+        let (alpha2, alpha2_dot) = match self.config.alpha_dot {
+            AlphaDot::Model { step } => {
+                let alpha2 = self.command(&at, &centre, &d1_force);
+                let shifted = |sign: f64| CommandPoint {
+                    q: q + v * (sign * step),
+                    v: v + acceleration * (sign * step),
+                    qd: desired.position + desired.velocity * (sign * step),
+                    vd: desired.velocity + desired.acceleration * (sign * step),
+                    ad: desired.acceleration + desired.jerk * (sign * step),
+                };
+                let ahead = self.command_at(&shifted(1.0), &d1_force);
+                let behind = self.command_at(&shifted(-1.0), &d1_force);
+                (alpha2, (ahead - behind) / (2.0 * step))
+            }
+            AlphaDot::CommandFilter { bandwidth, damping } => {
+                let raw = self.command(&at, &centre, &d1_force);
+                self.filtered(&raw, bandwidth, damping, dt)
+            }
+        };
+        let z3 = i - alpha2;
+        let z2_dot = acceleration - alpha1_dot;
+
+        let base = self.resistance.component_mul(&i) + self.back_emf.component_mul(&v) - d2_volts;
+        let (unclamped, s, sliding) = match &self.config.gains {
+            ControllerGains::Bc(g) => {
+                let rate = alpha2_dot - z2 - g.c3.0.component_mul(&z3);
+                (base + self.inductance.component_mul(&rate), Vector::zeros(), None)
+            }
+            ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
+                let s = g.k.0.component_mul(&z2) + z3;
+                let switching = s.map(|x| switch(g.switching, x));
+                let rate = alpha2_dot
+                    - g.k.0.component_mul(&z2_dot)
+                    - z2
+                    - g.h.0.component_mul(&s)
+                    - self.delta.component_mul(&switching);
+                (base + self.inductance.component_mul(&rate), s, Some(*g))
+            }
+        };
+
+        let limit = &self.config.voltage_limit.0;
+        let voltage = unclamped.zip_map(limit, |u, l| u.clamp(-l, l));
+        let mut clamped = [false; N];
+        for (j, flag) in clamped.iter_mut().enumerate() {
+            *flag = unclamped[j].abs() > limit[j];
+        }
+
+        if let Some(g) = sliding {
+            for j in 0..N {
+                if !(self.config.anti_windup && clamped[j]) {
+                    self.delta[j] = adapt(g.adaptation, g.lambda, self.delta[j], s[j], dt);
+                }
+            }
+        }
+        self.applied = voltage;
+
+        Output {
+            voltage,
+            diagnostics: Diagnostics {
+                z1,
+                z2,
+                z3,
+                s,
+                current_command: alpha2,
+                d1_hat: d1_force,
+                d2_hat: d2_volts,
+                delta_hat: self.delta,
+                unclamped_voltage: unclamped,
+                clamped,
+            },
+        }
+    }
+
+    fn applied_voltage(&mut self, voltage: &Vector<N>) {
+        self.applied = *voltage;
+    }
+
+    fn reset(&mut self) {
+        if let Some(ndo) = &mut self.ndo {
+            ndo.reset();
+        }
+        self.delta = Vector::repeat(self.sliding().map_or(0.0, |g| g.delta_initial));
+        self.applied = Vector::zeros();
+        self.filter = None;
+    }
+}

@@ -1,0 +1,563 @@
+//! Controller gains and options as serde structures, their validation, and
+//! the paper's defaults (eqs. 46–48).
+//!
+//! Gains are per joint (`PerJoint<N>`, a TOML/JSON array of exactly `N`
+//! numbers) so the daemon can load them from configuration and replace them
+//! at run time (`gains.set`); `validate` names the offending field and joint.
+
+use std::fmt;
+use std::marker::PhantomData;
+
+use hcm_model::Vector;
+use serde::de::{self, SeqAccess, Visitor};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+/// A gain or limit per joint; serialises as an array of `N` numbers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PerJoint<const N: usize>(pub Vector<N>);
+
+impl<const N: usize> PerJoint<N> {
+    /// The same value on every joint.
+    pub fn splat(value: f64) -> Self {
+        Self(Vector::repeat(value))
+    }
+
+    /// From an array of `N` values.
+    pub fn from_array(values: [f64; N]) -> Self {
+        Self(Vector::from(values))
+    }
+
+    /// The underlying vector.
+    pub fn vector(&self) -> &Vector<N> {
+        &self.0
+    }
+}
+
+impl<const N: usize> Serialize for PerJoint<N> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_seq(self.0.iter())
+    }
+}
+
+impl<'de, const N: usize> Deserialize<'de> for PerJoint<N> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct PerJointVisitor<const N: usize>(PhantomData<[f64; N]>);
+
+        impl<'de, const N: usize> Visitor<'de> for PerJointVisitor<N> {
+            type Value = PerJoint<N>;
+
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "an array of {N} numbers, one per joint")
+            }
+
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+                let mut values = Vector::<N>::zeros();
+                for (index, value) in values.iter_mut().enumerate() {
+                    *value = seq
+                        .next_element()?
+                        .ok_or_else(|| de::Error::invalid_length(index, &self))?;
+                }
+                if seq.next_element::<f64>()?.is_some() {
+                    return Err(de::Error::invalid_length(N + 1, &self));
+                }
+                Ok(PerJoint(values))
+            }
+        }
+
+        deserializer.deserialize_seq(PerJointVisitor::<N>(PhantomData))
+    }
+}
+
+/// A gain that failed validation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GainError {
+    /// A gain that must be positive and finite is not.
+    #[error("gain `{field}` of joint {joint} is {value}; it must be positive and finite")]
+    NotPositive {
+        /// The field's name as it appears in configuration.
+        field: &'static str,
+        /// The joint's index (0-based).
+        joint: usize,
+        /// The rejected value.
+        value: f64,
+    },
+    /// A scalar option that must be positive and finite is not.
+    #[error("`{field}` is {value}; it must be positive and finite")]
+    ScalarNotPositive {
+        /// The field's name as it appears in configuration.
+        field: &'static str,
+        /// The rejected value.
+        value: f64,
+    },
+    /// A scalar option that must be non-negative and finite is not.
+    #[error("`{field}` is {value}; it must be zero or positive and finite")]
+    ScalarNegative {
+        /// The field's name as it appears in configuration.
+        field: &'static str,
+        /// The rejected value.
+        value: f64,
+    },
+}
+
+fn check_joints<const N: usize>(field: &'static str, v: &PerJoint<N>) -> Result<(), GainError> {
+    match v.0.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
+        Some(joint) => Err(GainError::NotPositive {
+            field,
+            joint,
+            value: v.0[joint],
+        }),
+        None => Ok(()),
+    }
+}
+
+fn check_positive(field: &'static str, value: f64) -> Result<(), GainError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(GainError::ScalarNotPositive { field, value })
+    }
+}
+
+fn check_non_negative(field: &'static str, value: f64) -> Result<(), GainError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(GainError::ScalarNegative { field, value })
+    }
+}
+
+/// Backstepping (BC) gains, eq. (46).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcGains<const N: usize> {
+    /// Position-error gain `c1` (1/s).
+    pub c1: PerJoint<N>,
+    /// Velocity-error gain `c2` (A per m/s or A per rad/s).
+    pub c2: PerJoint<N>,
+    /// Current-error gain `c3` (1/s).
+    pub c3: PerJoint<N>,
+}
+
+impl<const N: usize> BcGains<N> {
+    /// Checks every gain is positive and finite.
+    pub fn validate(&self) -> Result<(), GainError> {
+        check_joints("c1", &self.c1)?;
+        check_joints("c2", &self.c2)?;
+        check_joints("c3", &self.c3)
+    }
+}
+
+/// The switching function that replaces `sgn(s)` in the sliding-mode term.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Switching {
+    /// The paper's `sgn(s)` (chatters in discrete time).
+    #[default]
+    Sign,
+    /// Boundary layer `sat(s/width)`, `width` in the units of `s` (A).
+    Saturation {
+        /// Boundary-layer half width (A).
+        width: f64,
+    },
+    /// Smooth `tanh(s/width)`.
+    Tanh {
+        /// Boundary-layer scale (A).
+        width: f64,
+    },
+}
+
+/// The adaptive law for the switching gain `δ̂`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Adaptation {
+    /// The paper's eq. (37) per joint: `δ̂̇ = λ |s|`; only ever grows.
+    #[default]
+    Paper,
+    /// σ-modification: `δ̂̇ = λ (|s| − σ δ̂)`, bounded under noise.
+    SigmaModification {
+        /// Leakage `σ` (A/s per A/s … i.e. in units of s, A).
+        sigma: f64,
+    },
+    /// The paper's law with `δ̂` projected onto `[0, max]`.
+    Projection {
+        /// Upper bound of `δ̂` (A/s).
+        max: f64,
+    },
+}
+
+/// Sliding-mode gains shared by ABSMC (eq. 47) and ABSMC+NDO (eq. 48).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlidingGains<const N: usize> {
+    /// Position-error gain `c1` (1/s).
+    pub c1: PerJoint<N>,
+    /// Velocity-error gain `c2` (A per m/s or A per rad/s).
+    pub c2: PerJoint<N>,
+    /// Sliding-surface slope `k` in `s = k z2 + z3` (A per m/s or rad/s).
+    pub k: PerJoint<N>,
+    /// Reaching gain `h` (1/s).
+    pub h: PerJoint<N>,
+    /// Adaptation rate `λ` (1/s).
+    pub lambda: f64,
+    /// Initial switching gain `δ̂(0)` (A/s).
+    #[serde(default)]
+    pub delta_initial: f64,
+    /// `sgn` or a boundary layer.
+    #[serde(default)]
+    pub switching: Switching,
+    /// The adaptive law.
+    #[serde(default)]
+    pub adaptation: Adaptation,
+}
+
+impl<const N: usize> SlidingGains<N> {
+    /// Checks every gain and option.
+    pub fn validate(&self) -> Result<(), GainError> {
+        check_joints("c1", &self.c1)?;
+        check_joints("c2", &self.c2)?;
+        check_joints("k", &self.k)?;
+        check_joints("h", &self.h)?;
+        check_positive("lambda", self.lambda)?;
+        check_non_negative("delta_initial", self.delta_initial)?;
+        match self.switching {
+            Switching::Sign => {}
+            Switching::Saturation { width } | Switching::Tanh { width } => {
+                check_positive("switching.width", width)?
+            }
+        }
+        match self.adaptation {
+            Adaptation::Paper => Ok(()),
+            Adaptation::SigmaModification { sigma } => {
+                check_positive("adaptation.sigma", sigma)
+            }
+            Adaptation::Projection { max } => check_positive("adaptation.max", max),
+        }
+    }
+}
+
+/// Observer gains `p2` (mechanical) and `p3` (electrical), eq. (48): the
+/// estimation errors decay as `e^{−p t}`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NdoGains<const N: usize> {
+    /// Mechanical-channel bandwidth `p2` (1/s).
+    pub p2: PerJoint<N>,
+    /// Electrical-channel bandwidth `p3` (1/s).
+    pub p3: PerJoint<N>,
+}
+
+impl<const N: usize> NdoGains<N> {
+    /// Checks every gain is positive and finite.
+    pub fn validate(&self) -> Result<(), GainError> {
+        check_joints("p2", &self.p2)?;
+        check_joints("p3", &self.p3)
+    }
+}
+
+/// Which law runs, with its gains.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "law", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ControllerGains<const N: usize> {
+    /// Backstepping without sliding mode or observer.
+    Bc(BcGains<N>),
+    /// Adaptive backstepping sliding mode, no observer.
+    Absmc(SlidingGains<N>),
+    /// Adaptive backstepping sliding mode with the disturbance observer.
+    AbsmcNdo {
+        /// The sliding-mode gains.
+        sliding: SlidingGains<N>,
+        /// The observer gains.
+        observer: NdoGains<N>,
+    },
+}
+
+impl<const N: usize> ControllerGains<N> {
+    /// Checks every gain.
+    pub fn validate(&self) -> Result<(), GainError> {
+        match self {
+            Self::Bc(g) => g.validate(),
+            Self::Absmc(g) => g.validate(),
+            Self::AbsmcNdo { sliding, observer } => {
+                sliding.validate()?;
+                observer.validate()
+            }
+        }
+    }
+
+    /// The law's short name: `bc`, `absmc` or `absmc-ndo`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Bc(_) => "bc",
+            Self::Absmc(_) => "absmc",
+            Self::AbsmcNdo { .. } => "absmc-ndo",
+        }
+    }
+}
+
+/// How the controller obtains `α̇2`, the derivative of the current command.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum AlphaDot {
+    /// From the nominal model along the predicted motion (q̈ from the model
+    /// with `d̂1`, `d̂̇ ≈ 0`): a central directional difference of `α2` with a
+    /// time step `step` (s).
+    Model {
+        /// Time step of the directional difference (s).
+        step: f64,
+    },
+    /// A second-order command filter on `α2` (dynamic-surface style).
+    CommandFilter {
+        /// Natural frequency (rad/s).
+        bandwidth: f64,
+        /// Damping ratio.
+        damping: f64,
+    },
+}
+
+impl Default for AlphaDot {
+    fn default() -> Self {
+        Self::Model { step: 1e-4 }
+    }
+}
+
+/// Everything a backstepping controller needs besides the model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig<const N: usize> {
+    /// The law and its gains.
+    pub gains: ControllerGains<N>,
+    /// The drive's voltage range `±voltage_limit` per joint (V).
+    pub voltage_limit: PerJoint<N>,
+    /// How `α̇2` is obtained.
+    #[serde(default)]
+    pub alpha_dot: AlphaDot,
+    /// Freeze `δ̂` on joints whose voltage is clamped (default true).
+    #[serde(default = "default_true")]
+    pub anti_windup: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+impl<const N: usize> ControllerConfig<N> {
+    /// A configuration with the model-based `α̇2` and anti-wind-up on.
+    pub fn new(gains: ControllerGains<N>, voltage_limit: PerJoint<N>) -> Self {
+        Self {
+            gains,
+            voltage_limit,
+            alpha_dot: AlphaDot::default(),
+            anti_windup: true,
+        }
+    }
+
+    /// Checks gains and options.
+    pub fn validate(&self) -> Result<(), GainError> {
+        self.gains.validate()?;
+        check_joints("voltage_limit", &self.voltage_limit)?;
+        match self.alpha_dot {
+            AlphaDot::Model { step } => check_positive("alpha_dot.step", step),
+            AlphaDot::CommandFilter { bandwidth, damping } => {
+                check_positive("alpha_dot.bandwidth", bandwidth)?;
+                check_positive("alpha_dot.damping", damping)
+            }
+        }
+    }
+}
+
+/// Per-joint values for the HCM: sliders `l1…l4` then wheels `φ1, φ2`.
+fn hcm(slider: f64, wheel: f64) -> PerJoint<6> {
+    PerJoint::from_array([slider, slider, slider, slider, wheel, wheel])
+}
+
+/// The paper's BC gains, eq. (46).
+pub fn bc_paper() -> BcGains<6> {
+    BcGains {
+        c1: hcm(10.0, 8.0),
+        c2: hcm(10.0, 8.0),
+        c3: hcm(15.0, 10.0),
+    }
+}
+
+/// The paper's ABSMC gains, eq. (47).
+pub fn absmc_paper() -> SlidingGains<6> {
+    SlidingGains {
+        c1: hcm(7.0, 4.0),
+        c2: hcm(7.0, 4.0),
+        k: hcm(6.0, 4.0),
+        h: hcm(5.0, 3.0),
+        lambda: 5.0,
+        delta_initial: 0.0,
+        switching: Switching::Sign,
+        adaptation: Adaptation::Paper,
+    }
+}
+
+/// The paper's ABSMC+NDO sliding gains, eq. (48).
+pub fn absmc_ndo_paper() -> SlidingGains<6> {
+    SlidingGains {
+        c1: hcm(4.8, 3.0),
+        c2: hcm(4.8, 3.0),
+        k: hcm(4.0, 3.0),
+        h: hcm(3.0, 2.0),
+        lambda: 5.0,
+        delta_initial: 0.0,
+        switching: Switching::Sign,
+        adaptation: Adaptation::Paper,
+    }
+}
+
+/// The paper's observer gains, eq. (48).
+pub fn ndo_paper() -> NdoGains<6> {
+    NdoGains {
+        p2: hcm(600.0, 400.0),
+        p3: hcm(150.0, 120.0),
+    }
+}
+
+/// The paper's gains for each law on the 6-DOF HCM.
+pub fn paper_hcm(law: Law) -> ControllerGains<6> {
+    match law {
+        Law::Bc => ControllerGains::Bc(bc_paper()),
+        Law::Absmc => ControllerGains::Absmc(absmc_paper()),
+        Law::AbsmcNdo => ControllerGains::AbsmcNdo {
+            sliding: absmc_ndo_paper(),
+            observer: ndo_paper(),
+        },
+    }
+}
+
+/// Takes joint `index` of 6-DOF gains as 1-DOF gains (the travel axes run
+/// the sliders' gains: the paper gives none for them).
+pub fn single_joint(gains: &ControllerGains<6>, index: usize) -> ControllerGains<1> {
+    let one = |v: &PerJoint<6>| PerJoint::<1>::splat(v.0[index]);
+    let sliding = |g: &SlidingGains<6>| SlidingGains {
+        c1: one(&g.c1),
+        c2: one(&g.c2),
+        k: one(&g.k),
+        h: one(&g.h),
+        lambda: g.lambda,
+        delta_initial: g.delta_initial,
+        switching: g.switching,
+        adaptation: g.adaptation,
+    };
+    match gains {
+        ControllerGains::Bc(g) => ControllerGains::Bc(BcGains {
+            c1: one(&g.c1),
+            c2: one(&g.c2),
+            c3: one(&g.c3),
+        }),
+        ControllerGains::Absmc(g) => ControllerGains::Absmc(sliding(g)),
+        ControllerGains::AbsmcNdo { sliding: s, observer } => ControllerGains::AbsmcNdo {
+            sliding: sliding(s),
+            observer: NdoGains {
+                p2: one(&observer.p2),
+                p3: one(&observer.p3),
+            },
+        },
+    }
+}
+
+/// The three laws, for command lines and reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Law {
+    /// Backstepping.
+    Bc,
+    /// Adaptive backstepping sliding mode.
+    Absmc,
+    /// ABSMC with the nonlinear disturbance observer.
+    AbsmcNdo,
+}
+
+impl Law {
+    /// The law's short name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Bc => "bc",
+            Self::Absmc => "absmc",
+            Self::AbsmcNdo => "absmc-ndo",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_gains_are_valid() {
+        for law in [Law::Bc, Law::Absmc, Law::AbsmcNdo] {
+            paper_hcm(law).validate().unwrap();
+            single_joint(&paper_hcm(law), 0).validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn validation_names_field_and_joint() {
+        let mut g = absmc_ndo_paper();
+        g.h.0[4] = -1.0;
+        let err = g.validate().unwrap_err();
+        assert_eq!(
+            err,
+            GainError::NotPositive {
+                field: "h",
+                joint: 4,
+                value: -1.0
+            }
+        );
+        assert!(err.to_string().contains("`h` of joint 4"));
+        let mut n = ndo_paper();
+        n.p3.0[0] = f64::NAN;
+        assert!(matches!(
+            n.validate(),
+            Err(GainError::NotPositive { field: "p3", joint: 0, .. })
+        ));
+    }
+
+    #[test]
+    fn gains_round_trip_through_json() {
+        let gains = paper_hcm(Law::AbsmcNdo);
+        let text = serde_json::to_string(&gains).unwrap();
+        assert!(text.contains("\"law\":\"absmc-ndo\""));
+        let back: ControllerGains<6> = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, gains);
+    }
+
+    #[test]
+    fn wrong_length_and_unknown_keys_are_rejected() {
+        let short = r#"{"law":"bc","c1":[1,1],"c2":[1,1,1],"c3":[1,1,1]}"#;
+        let err = serde_json::from_str::<ControllerGains<3>>(short).unwrap_err();
+        assert!(err.to_string().contains("3 numbers"), "{err}");
+        let long = r#"{"law":"bc","c1":[1,1,1,1],"c2":[1,1,1],"c3":[1,1,1]}"#;
+        assert!(serde_json::from_str::<ControllerGains<3>>(long).is_err());
+        let unknown = r#"{"law":"bc","c1":[1],"c2":[1],"c3":[1],"c4":[1]}"#;
+        let err = serde_json::from_str::<ControllerGains<1>>(unknown).unwrap_err();
+        assert!(err.to_string().contains("c4"), "{err}");
+    }
+
+    #[test]
+    fn config_loads_from_toml_with_defaults() {
+        let text = r#"
+            voltage_limit = [48.0]
+            [gains]
+            law = "absmc"
+            c1 = [7.0]
+            c2 = [7.0]
+            k = [6.0]
+            h = [5.0]
+            lambda = 5.0
+            switching = { kind = "tanh", width = 0.05 }
+        "#;
+        let config: ControllerConfig<1> = toml::from_str(text).unwrap();
+        config.validate().unwrap();
+        assert!(config.anti_windup);
+        assert_eq!(config.alpha_dot, AlphaDot::default());
+        match config.gains {
+            ControllerGains::Absmc(g) => {
+                assert_eq!(g.switching, Switching::Tanh { width: 0.05 })
+            }
+            other => panic!("wrong law {other:?}"),
+        }
+    }
+}
