@@ -157,7 +157,13 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
     }
 
     /// The command-filter state after one period driven by `alpha2`.
-    fn filtered(&mut self, alpha2: &Vector<N>, bandwidth: f64, damping: f64, dt: f64) -> (Vector<N>, Vector<N>) {
+    fn filtered(
+        &mut self,
+        alpha2: &Vector<N>,
+        bandwidth: f64,
+        damping: f64,
+        dt: f64,
+    ) -> (Vector<N>, Vector<N>) {
         let (mut x, mut xd) = self.filter.unwrap_or((*alpha2, Vector::zeros()));
         // Semi-implicit Euler in sub-steps short enough (ω·h ≤ 0.05) to keep
         // the filter's poles where the continuous design puts them.
@@ -241,7 +247,11 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
         let (unclamped, s, sliding) = match &self.config.gains {
             ControllerGains::Bc(g) => {
                 let rate = alpha2_dot - z2 - g.c3.0.component_mul(&z3);
-                (base + self.inductance.component_mul(&rate), Vector::zeros(), None)
+                (
+                    base + self.inductance.component_mul(&rate),
+                    Vector::zeros(),
+                    None,
+                )
             }
             ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
                 let s = g.k.0.component_mul(&z2) + z3;

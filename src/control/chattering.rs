@@ -23,7 +23,7 @@ pub struct Chattering {
 /// Measures a signal sampled every `dt` seconds, with a cut-off `cutoff_hz`.
 pub fn measure(signal: &[f64], dt: f64, cutoff_hz: f64) -> Chattering {
     let n = signal.len();
-    if n < 2 || !(dt > 0.0) {
+    if n < 2 || dt.is_nan() || dt <= 0.0 {
         return Chattering {
             total_variation_per_second: 0.0,
             rms_above_cutoff: 0.0,
@@ -84,11 +84,17 @@ mod tests {
             .collect();
         let loud = measure(&noisy, dt, 50.0);
         // A sine of amplitude 0.5 has RMS 0.5/√2.
-        assert!((loud.rms_above_cutoff - 0.5 / 2f64.sqrt()).abs() < 5e-3, "{loud:?}");
+        assert!(
+            (loud.rms_above_cutoff - 0.5 / 2f64.sqrt()).abs() < 5e-3,
+            "{loud:?}"
+        );
         // ∫|3 + 10π cos(10πt)| dt per second ≈ 20.1 for the slow part; the
         // fast tone (4·0.5·200 = 400 per second, a little less sampled at
         // 5 points a period) dominates the noisy one.
-        assert!((quiet.total_variation_per_second - 20.1).abs() < 0.2, "{quiet:?}");
+        assert!(
+            (quiet.total_variation_per_second - 20.1).abs() < 0.2,
+            "{quiet:?}"
+        );
         let fast = loud.total_variation_per_second;
         assert!((370.0..430.0).contains(&fast), "{loud:?}");
     }

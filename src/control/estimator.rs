@@ -92,7 +92,11 @@ impl<const N: usize> StateEstimator<N> {
                 let p_pred = p + v * dt + a * (0.5 * dt * dt);
                 let v_pred = v + a * dt;
                 let residual = position - p_pred;
-                [p_pred + residual * k1, v_pred + residual * k2, a + residual * k3]
+                [
+                    p_pred + residual * k1,
+                    v_pred + residual * k2,
+                    a + residual * k3,
+                ]
             }
             Some(state) => state,
             None => [*position, Vector::zeros(), Vector::zeros()],

@@ -227,9 +227,7 @@ impl<const N: usize> SlidingGains<N> {
         }
         match self.adaptation {
             Adaptation::Paper => Ok(()),
-            Adaptation::SigmaModification { sigma } => {
-                check_positive("adaptation.sigma", sigma)
-            }
+            Adaptation::SigmaModification { sigma } => check_positive("adaptation.sigma", sigma),
             Adaptation::Projection { max } => check_positive("adaptation.max", max),
         }
     }
@@ -448,7 +446,10 @@ pub fn single_joint(gains: &ControllerGains<6>, index: usize) -> ControllerGains
             c3: one(&g.c3),
         }),
         ControllerGains::Absmc(g) => ControllerGains::Absmc(sliding(g)),
-        ControllerGains::AbsmcNdo { sliding: s, observer } => ControllerGains::AbsmcNdo {
+        ControllerGains::AbsmcNdo {
+            sliding: s,
+            observer,
+        } => ControllerGains::AbsmcNdo {
             sliding: sliding(s),
             observer: NdoGains {
                 p2: one(&observer.p2),
@@ -511,7 +512,11 @@ mod tests {
         n.p3.0[0] = f64::NAN;
         assert!(matches!(
             n.validate(),
-            Err(GainError::NotPositive { field: "p3", joint: 0, .. })
+            Err(GainError::NotPositive {
+                field: "p3",
+                joint: 0,
+                ..
+            })
         ));
     }
 

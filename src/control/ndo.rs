@@ -170,7 +170,12 @@ mod tests {
         for k in 0..=100 {
             let t = k as f64 * dt;
             let momentum = Vector::<1>::repeat(mass * velocity(t));
-            estimate = observer.update(&momentum, &Vector::<1>::repeat(force(t)), &Vector::zeros(), dt)[0];
+            estimate = observer.update(
+                &momentum,
+                &Vector::<1>::repeat(force(t)),
+                &Vector::zeros(),
+                dt,
+            )[0];
             let expected_error = d * (-p * t).exp();
             if k > 0 {
                 assert!(

@@ -8,7 +8,12 @@ use hcm_model::{JointDynamics, Matrix, MotorSet, Vector};
 
 const GRAVITY: f64 = 9.81;
 
-fn motors<const N: usize>(torque_gain: f64, inductance: f64, resistance: f64, back_emf: f64) -> MotorSet<N> {
+fn motors<const N: usize>(
+    torque_gain: f64,
+    inductance: f64,
+    resistance: f64,
+    back_emf: f64,
+) -> MotorSet<N> {
     MotorSet {
         torque_gain: Vector::repeat(torque_gain),
         inductance: Vector::repeat(inductance),
@@ -120,11 +125,20 @@ pub struct TestPlant<D, const N: usize> {
 
 impl<D: JointDynamics<N>, const N: usize> TestPlant<D, N> {
     /// A plant at rest at `q`, holding against gravity with its currents.
-    pub fn at_rest(dynamics: D, q: Vector<N>, d1: fn(f64) -> Vector<N>, d2: fn(f64) -> Vector<N>) -> Self {
+    pub fn at_rest(
+        dynamics: D,
+        q: Vector<N>,
+        d1: fn(f64) -> Vector<N>,
+        d2: fn(f64) -> Vector<N>,
+    ) -> Self {
         let i = (dynamics.gravity(&q) - d1(0.0)).component_div(&dynamics.motors().torque_gain);
         Self {
             dynamics,
-            state: State { q, v: Vector::zeros(), i },
+            state: State {
+                q,
+                v: Vector::zeros(),
+                i,
+            },
             d1,
             d2,
             voltage_limit: f64::INFINITY,
@@ -136,10 +150,21 @@ impl<D: JointDynamics<N>, const N: usize> TestPlant<D, N> {
         let force = motors.torque_gain.component_mul(&x.i) + (self.d1)(t)
             - self.dynamics.coriolis_matrix(&x.q, &x.v) * x.v
             - self.dynamics.gravity(&x.q);
-        let a = self.dynamics.mass_matrix(&x.q).cholesky().expect("M is SPD").solve(&force);
-        let di = (u + (self.d2)(t) - motors.resistance.component_mul(&x.i) - motors.back_emf.component_mul(&x.v))
-            .component_div(&motors.inductance);
-        State { q: x.v, v: a, i: di }
+        let a = self
+            .dynamics
+            .mass_matrix(&x.q)
+            .cholesky()
+            .expect("M is SPD")
+            .solve(&force);
+        let di = (u + (self.d2)(t)
+            - motors.resistance.component_mul(&x.i)
+            - motors.back_emf.component_mul(&x.v))
+        .component_div(&motors.inductance);
+        State {
+            q: x.v,
+            v: a,
+            i: di,
+        }
     }
 
     /// Holds `u` (clamped to the limit) from `t` for `duration`.
@@ -150,7 +175,11 @@ impl<D: JointDynamics<N>, const N: usize> TestPlant<D, N> {
         for k in 0..steps {
             let t0 = t + k as f64 * h;
             let x = self.state;
-            let add = |a: &State<N>, b: &State<N>, s: f64| State { q: a.q + b.q * s, v: a.v + b.v * s, i: a.i + b.i * s };
+            let add = |a: &State<N>, b: &State<N>, s: f64| State {
+                q: a.q + b.q * s,
+                v: a.v + b.v * s,
+                i: a.i + b.i * s,
+            };
             let k1 = self.rates(t0, &x, &u);
             let k2 = self.rates(t0 + h / 2.0, &add(&x, &k1, h / 2.0), &u);
             let k3 = self.rates(t0 + h / 2.0, &add(&x, &k2, h / 2.0), &u);
@@ -165,6 +194,10 @@ impl<D: JointDynamics<N>, const N: usize> TestPlant<D, N> {
 
     /// The true state as a measurement (no quantisation, true velocity).
     pub fn exact(&self) -> Measurement<N> {
-        Measurement { position: self.state.q, velocity: self.state.v, current: self.state.i }
+        Measurement {
+            position: self.state.q,
+            velocity: self.state.v,
+            current: self.state.i,
+        }
     }
 }

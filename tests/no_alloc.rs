@@ -1,0 +1,129 @@
+//! A counting global allocator (per thread) proves that a controller step and an
+//! estimator update allocate nothing (they run in the real-time thread).
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use common::{Pendulum, TwoLink};
+use hcm_gateway::control::gains::{paper_hcm, single_joint, Law};
+use hcm_gateway::control::{
+    AlphaDot, BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired,
+    EstimatorConfig, PerJoint, StateEstimator,
+};
+use hcm_model::{JointDynamics, Vector};
+
+struct Counting;
+
+thread_local! {
+    // Per thread, so tests running in parallel do not see each other's.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+fn count() {
+    // `try_with`: the slot may already be gone while a thread shuts down.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Steps `controller` and an estimator 200 times along a moving trajectory
+/// and returns how many allocations happened meanwhile.
+fn allocations_in_steps<D: JointDynamics<N>, const N: usize>(
+    mut controller: BacksteppingController<D, N>,
+) -> usize {
+    let mut estimator = StateEstimator::<N>::new(EstimatorConfig::default());
+    let before = allocations();
+    let mut checksum = 0.0;
+    for k in 0..200 {
+        let t = k as f64 * 1e-3;
+        let position = Vector::<N>::repeat(0.2 * t.sin());
+        let measured = estimator.update(&position, &Vector::<N>::repeat(0.5), 1e-3);
+        let desired = Desired {
+            position: Vector::repeat(0.21 * t.sin()),
+            velocity: Vector::repeat(0.21 * t.cos()),
+            acceleration: Vector::repeat(-0.21 * t.sin()),
+            jerk: Vector::repeat(-0.21 * t.cos()),
+        };
+        let out = controller.step(&measured, &desired, 1e-3);
+        checksum += out.voltage.sum();
+    }
+    let after = allocations();
+    assert!(checksum.is_finite());
+    after - before
+}
+
+fn two(gains: ControllerGains<1>) -> ControllerGains<2> {
+    // Reuse the 1-DOF gains on both joints through a serde round trip of the
+    // per-joint arrays (done before counting starts).
+    let value = serde_json::to_value(gains).unwrap();
+    serde_json::from_value(double_arrays(value)).unwrap()
+}
+
+fn double_arrays(value: serde_json::Value) -> serde_json::Value {
+    use serde_json::Value;
+    match value {
+        Value::Array(a) if a.len() == 1 => Value::Array(vec![a[0].clone(), a[0].clone()]),
+        Value::Object(o) => {
+            Value::Object(o.into_iter().map(|(k, v)| (k, double_arrays(v))).collect())
+        }
+        other => other,
+    }
+}
+
+#[test]
+fn controller_steps_allocate_nothing() {
+    for law in [Law::Bc, Law::Absmc, Law::AbsmcNdo] {
+        let one = single_joint(&paper_hcm(law), 4);
+        for alpha_dot in [
+            AlphaDot::Model { step: 1e-4 },
+            AlphaDot::CommandFilter {
+                bandwidth: 300.0,
+                damping: 0.9,
+            },
+        ] {
+            let mut config = ControllerConfig::new(one, PerJoint::splat(50.0));
+            config.alpha_dot = alpha_dot;
+            let pendulum =
+                BacksteppingController::new(Pendulum::wheel_driven(1.0), config).unwrap();
+            assert_eq!(
+                allocations_in_steps(pendulum),
+                0,
+                "{law:?} 1-DOF {alpha_dot:?}"
+            );
+
+            let mut config2 = ControllerConfig::new(two(one), PerJoint::splat(50.0));
+            config2.alpha_dot = alpha_dot;
+            let arm = BacksteppingController::new(TwoLink::new(1.0), config2).unwrap();
+            assert_eq!(allocations_in_steps(arm), 0, "{law:?} 2-DOF {alpha_dot:?}");
+        }
+    }
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    let before = allocations();
+    let v: Vec<u64> = (0..100).collect();
+    assert_eq!(v.len(), 100);
+    assert!(allocations() > before);
+}
