@@ -5,5 +5,5 @@
 //! real-time thread, and serves operators over a local Unix socket.
 
 pub mod control;
-// pub mod commands;
-// pub mod simulate;
+pub mod commands;
+pub mod simulate;

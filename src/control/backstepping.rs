@@ -23,7 +23,9 @@
 
 use hcm_model::{JointDynamics, Matrix, Vector};
 
-use super::gains::{AlphaDot, ControllerConfig, ControllerGains, GainError, SlidingGains};
+use super::gains::{
+    AlphaDot, ControllerConfig, ControllerGains, GainError, ResistiveTerm, SlidingGains,
+};
 use super::ndo::{Ndo, NdoSample};
 use super::sliding::{adapt, switch};
 use super::{Controller, Desired, Diagnostics, Measurement, Output};
@@ -243,15 +245,18 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
         let z3 = i - alpha2;
         let z2_dot = acceleration - alpha1_dot;
 
-        let base = self.resistance.component_mul(&i) + self.back_emf.component_mul(&v) - d2_volts;
+        let damped = self.config.resistive_term == ResistiveTerm::Damped;
+        let resistance = self.resistance;
+        let resistive = |error: &Vector<N>| {
+            let current = if damped { i - error } else { i };
+            resistance.component_mul(&current)
+        };
+        let base = self.back_emf.component_mul(&v) - d2_volts;
         let (unclamped, s, sliding) = match &self.config.gains {
             ControllerGains::Bc(g) => {
                 let rate = alpha2_dot - z2 - g.c3.0.component_mul(&z3);
-                (
-                    base + self.inductance.component_mul(&rate),
-                    Vector::zeros(),
-                    None,
-                )
+                let u = base + resistive(&z3) + self.inductance.component_mul(&rate);
+                (u, Vector::zeros(), None)
             }
             ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
                 let s = g.k.0.component_mul(&z2) + z3;
@@ -261,7 +266,8 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
                     - z2
                     - g.h.0.component_mul(&s)
                     - self.delta.component_mul(&switching);
-                (base + self.inductance.component_mul(&rate), s, Some(*g))
+                let u = base + resistive(&s) + self.inductance.component_mul(&rate);
+                (u, s, Some(*g))
             }
         };
 

@@ -318,6 +318,20 @@ impl Default for AlphaDot {
     }
 }
 
+/// How the voltage law feeds forward the armature's resistive drop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ResistiveTerm {
+    /// The paper's `R i` (eq. 36): cancels the motor's own electrical
+    /// damping, so current errors decay only at the rate `h` (or `c3`).
+    Paper,
+    /// `R (i − e)` with `e = s` (sliding laws) or `e = z3` (BC): keeps the
+    /// motor's electrical pole `R/L` on the last error variable, adding
+    /// `−(R/L) eᵀK e` to the Lyapunov derivative.
+    #[default]
+    Damped,
+}
+
 /// Everything a backstepping controller needs besides the model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -332,6 +346,9 @@ pub struct ControllerConfig<const N: usize> {
     /// Freeze `δ̂` on joints whose voltage is clamped (default true).
     #[serde(default = "default_true")]
     pub anti_windup: bool,
+    /// The resistive feed-forward of the voltage law.
+    #[serde(default)]
+    pub resistive_term: ResistiveTerm,
 }
 
 fn default_true() -> bool {
@@ -346,6 +363,7 @@ impl<const N: usize> ControllerConfig<N> {
             voltage_limit,
             alpha_dot: AlphaDot::default(),
             anti_windup: true,
+            resistive_term: ResistiveTerm::default(),
         }
     }
 

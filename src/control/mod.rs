@@ -17,7 +17,7 @@ pub mod sliding;
 pub use backstepping::BacksteppingController;
 pub use estimator::{EstimatorConfig, StateEstimator};
 pub use gains::{
-    Adaptation, AlphaDot, BcGains, ControllerConfig, ControllerGains, GainError, NdoGains,
+    Adaptation, AlphaDot, BcGains, ControllerConfig, ControllerGains, GainError, NdoGains, ResistiveTerm,
     PerJoint, SlidingGains, Switching,
 };
 pub use ndo::Ndo;

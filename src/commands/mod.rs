@@ -1,0 +1,4 @@
+//! The `hcm-gateway` subcommands, one module each; `main.rs` only parses the
+//! command line and dispatches here.
+
+pub mod simulate;

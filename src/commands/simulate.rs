@@ -1,0 +1,283 @@
+//! `hcm-gateway simulate`: runs the paper's case 1 or 2 offline and prints
+//! the RMSE per joint in the form of the paper's Table 3 (or one JSON
+//! object), optionally writing every controller cycle to CSV.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use hcm_model::{HcmConfig, Trajectory};
+use serde_json::{json, Map, Value};
+
+use crate::control::gains::Law;
+use crate::control::{EstimatorConfig, ResistiveTerm};
+use crate::simulate::{self, Case, RunOptions, RunResult, SimulateError, AXIS_NAMES, PAPER_TABLE_3};
+
+/// The paper's cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CaseArg {
+    /// Disturbances switched on at 12 s: BC vs ABSMC+NDO.
+    #[value(name = "1")]
+    One,
+    /// Disturbances from 0 s: ABSMC vs ABSMC+NDO (Table 3).
+    #[value(name = "2")]
+    Two,
+}
+
+/// The controllers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LawArg {
+    /// Backstepping, gains eq. (46).
+    Bc,
+    /// Adaptive backstepping sliding mode, gains eq. (47).
+    Absmc,
+    /// ABSMC with the disturbance observer, gains eq. (48).
+    AbsmcNdo,
+}
+
+/// Options of `simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// The paper's simulation case.
+    #[arg(long, value_enum)]
+    pub case: CaseArg,
+    /// Run only this controller (default: the paper's comparison for the
+    /// case, i.e. bc and absmc-ndo for case 1, absmc and absmc-ndo for case 2).
+    #[arg(long, value_enum)]
+    pub controller: Option<LawArg>,
+    /// Write a CSV of every controller cycle per run into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Machine parameters (default: the shipped config/hcm.toml).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Desired trajectory (default: the shipped config/trajectory-dip.toml).
+    #[arg(long, value_name = "FILE")]
+    pub trajectory: Option<PathBuf>,
+    /// Simulated time in seconds (default: the trajectory's duration).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Velocity estimator bandwidth (rad/s).
+    #[arg(long, value_name = "RAD_PER_S", default_value_t = EstimatorConfig::default().bandwidth)]
+    pub estimator_bandwidth: f64,
+    /// The voltage law's resistive term: `damped` R(i − s) keeps the motor's
+    /// electrical pole; `paper` R·i is eq. (36) as printed.
+    #[arg(long, value_enum, default_value_t = ResistiveArg::Damped)]
+    pub resistive_term: ResistiveArg,
+}
+
+/// The voltage law's resistive term.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ResistiveArg {
+    /// R·(i − s): keeps the motor's electrical damping.
+    Damped,
+    /// R·i as in eq. (36).
+    Paper,
+}
+
+fn law_of(arg: LawArg) -> Law {
+    match arg {
+        LawArg::Bc => Law::Bc,
+        LawArg::Absmc => Law::Absmc,
+        LawArg::AbsmcNdo => Law::AbsmcNdo,
+    }
+}
+
+fn display_name(law: Law) -> &'static str {
+    match law {
+        Law::Bc => "BC",
+        Law::Absmc => "ABSMC",
+        Law::AbsmcNdo => "ABSMC+NDO",
+    }
+}
+
+/// Runs the command; returns what to print.
+pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
+    let config = match &args.config {
+        Some(path) => HcmConfig::from_file(path)?,
+        None => HcmConfig::shipped(),
+    };
+    let trajectory = match &args.trajectory {
+        Some(path) => Trajectory::from_file(path, &config)?,
+        None => Trajectory::shipped_for(&config),
+    };
+    let case = match args.case {
+        CaseArg::One => Case::One,
+        CaseArg::Two => Case::Two,
+    };
+    let laws: Vec<Law> = match args.controller {
+        Some(law) => vec![law_of(law)],
+        None => {
+            let (baseline, proposed) = case.paper_comparison();
+            vec![baseline, proposed]
+        }
+    };
+    let mut results = Vec::new();
+    for law in laws {
+        let options = RunOptions {
+            duration: args.duration,
+            record: args.out.is_some(),
+            estimator: EstimatorConfig {
+                bandwidth: args.estimator_bandwidth,
+            },
+            resistive_term: match args.resistive_term {
+                ResistiveArg::Damped => ResistiveTerm::Damped,
+                ResistiveArg::Paper => ResistiveTerm::Paper,
+            },
+            ..RunOptions::new(case, law)
+        };
+        let result = simulate::run(&config, &trajectory, &options)?;
+        if let Some(dir) = &args.out {
+            let path = simulate::write_csv(&result, dir)?;
+            tracing::info!(path = %path.display(), "wrote cycle log");
+        }
+        results.push(result);
+    }
+    Ok(if args.json {
+        json_report(&results).to_string()
+    } else {
+        table_report(&results)
+    })
+}
+
+fn per_axis(values: &[f64; 8]) -> Value {
+    let map: Map<String, Value> = AXIS_NAMES.iter().zip(values).map(|(n, v)| (n.to_string(), json!(v))).collect();
+    Value::Object(map)
+}
+
+fn run_json(result: &RunResult) -> Map<String, Value> {
+    let mut object = Map::new();
+    object.insert("case".into(), json!(result.case.number()));
+    object.insert("controller".into(), json!(result.law.name()));
+    object.insert("duration_s".into(), json!(result.duration));
+    object.insert("period_s".into(), json!(result.period));
+    object.insert("rmse".into(), per_axis(&result.rmse));
+    if let Some(before) = &result.rmse_before {
+        object.insert("rmse_before_switch_on".into(), per_axis(before));
+    }
+    if let Some(after) = &result.rmse_after {
+        object.insert("rmse_after_switch_on".into(), per_axis(after));
+    }
+    object.insert("max_error".into(), per_axis(&result.max_error));
+    let chattering: Map<String, Value> = AXIS_NAMES
+        .iter()
+        .zip(&result.chattering)
+        .map(|(n, c)| (n.to_string(), json!({
+            "total_variation_v_per_s": c.total_variation_per_second,
+            "rms_above_50hz_v": c.rms_above_cutoff,
+        })))
+        .collect();
+    object.insert("chattering".into(), Value::Object(chattering));
+    object.insert("clamped_cycles".into(), json!(result.clamped_cycles));
+    if result.case == Case::Two && result.law != Law::Bc {
+        let paper: Map<String, Value> = PAPER_TABLE_3
+            .iter()
+            .map(|(_, axis, absmc, ndo)| {
+                let value = if result.law == Law::Absmc { absmc } else { ndo };
+                (AXIS_NAMES[*axis].to_string(), json!(value))
+            })
+            .collect();
+        object.insert("paper_rmse".into(), Value::Object(paper));
+    }
+    object
+}
+
+/// One JSON object: the last run (the proposed controller) at the top level,
+/// the paper's baseline, when it ran, under `baseline`.
+fn json_report(results: &[RunResult]) -> Value {
+    let (last, earlier) = results.split_last().expect("at least one run");
+    let mut object = run_json(last);
+    if let Some(baseline) = earlier.first() {
+        object.insert("baseline".into(), Value::Object(run_json(baseline)));
+    }
+    Value::Object(object)
+}
+
+fn table_report(results: &[RunResult]) -> String {
+    let mut out = String::new();
+    let first = &results[0];
+    let case = first.case;
+    out.push_str(&format!(
+        "Case {}: disturbances from {} s; {:.1} s at {:.0} Hz; true plant deviated per config/hcm.toml\n\n",
+        case.number(),
+        case.disturbance_on_at(),
+        first.duration,
+        1.0 / first.period
+    ));
+    let unit = |axis: usize| if (4..6).contains(&axis) { "rad" } else { "m" };
+    let paper = |law: Law, row: &(&str, usize, f64, f64)| match (case, law) {
+        (Case::Two, Law::Absmc) => format!("{:.2e}", row.2),
+        (Case::Two, Law::AbsmcNdo) => format!("{:.2e}", row.3),
+        _ => "-".into(),
+    };
+
+    out.push_str("RMSE (Table 3 form)");
+    for r in results {
+        out.push_str(&format!("  {:>11} {:>9}", display_name(r.law), "(paper)"));
+    }
+    out.push('\n');
+    for row in &PAPER_TABLE_3 {
+        let label = format!("{} ({}, {})", row.0, AXIS_NAMES[row.1], unit(row.1));
+        out.push_str(&format!("{label:<19}"));
+        for r in results {
+            out.push_str(&format!("  {:>11.3e} {:>9}", r.rmse[row.1], paper(r.law, row)));
+        }
+        out.push('\n');
+    }
+
+    out.push_str("\nAll axes, RMSE");
+    let split = case == Case::One;
+    for r in results {
+        if split {
+            out.push_str(&format!(" {:>12} {:>12}", format!("{} <12s", display_name(r.law)), format!("{} >=12s", display_name(r.law))));
+        } else {
+            out.push_str(&format!(" {:>12}", display_name(r.law)));
+        }
+    }
+    if results.len() == 2 {
+        out.push_str(&format!(" {:>10}", "ratio"));
+    }
+    out.push('\n');
+    for (axis, name) in AXIS_NAMES.iter().enumerate() {
+        out.push_str(&format!("{:<14}", format!("{name} ({})", unit(axis))));
+        for r in results {
+            match (split, r.rmse_before, r.rmse_after) {
+                (true, Some(b), Some(a)) => out.push_str(&format!(" {:>12.3e} {:>12.3e}", b[axis], a[axis])),
+                _ => out.push_str(&format!(" {:>12.3e}", r.rmse[axis])),
+            }
+        }
+        if let [base, proposed] = results {
+            let (num, den) = match (split, base.rmse_after, proposed.rmse_after) {
+                (true, Some(a), Some(b)) => (a[axis], b[axis]),
+                _ => (base.rmse[axis], proposed.rmse[axis]),
+            };
+            out.push_str(&format!(" {:>10.2}", num / den));
+        }
+        out.push('\n');
+    }
+    if results.len() == 2 {
+        out.push_str(if split {
+            "(ratio: baseline / proposed after the switch-on)\n"
+        } else {
+            "(ratio: baseline / proposed)\n"
+        });
+    }
+
+    out.push_str("\nChattering of u: total variation (V/s) / RMS above 50 Hz (V)\n");
+    for (axis, name) in AXIS_NAMES.iter().enumerate() {
+        out.push_str(&format!("{name:<8}"));
+        for r in results {
+            let c = &r.chattering[axis];
+            out.push_str(&format!("  {:>10}: {:>9.1} / {:<9.3e}", display_name(r.law), c.total_variation_per_second, c.rms_above_cutoff));
+        }
+        out.push('\n');
+    }
+    for r in results {
+        if r.clamped_cycles > 0 {
+            out.push_str(&format!("{}: voltage clamped in {} cycles\n", display_name(r.law), r.clamped_cycles));
+        }
+    }
+    out
+}

@@ -1,0 +1,450 @@
+//! The offline closed loop: the model's true plant (RK4, 10 kHz), its
+//! sensors (encoder counts, ADC and DAC quantisation) and desired trajectory,
+//! the state estimator, and the backstepping controllers — the 6-DOF law on
+//! axes 1–6 and the same law with `N = 1` on each travel axis (7, 8).
+//!
+//! One cycle at `t_k`: sample the true state through the sensors, estimate
+//! velocities, evaluate the trajectory, step the controllers, quantise the
+//! voltages through the DAC, and hold them on the plant until `t_{k+1}`
+//! (no computation delay). Tracking errors are those of the true positions.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use hcm_model::{
+    HcmConfig, HcmDynamics, Plant, PlantOptions, Sensors, TravelAxis, Trajectory, Vector, AXES,
+};
+use serde::Serialize;
+
+use crate::control::chattering::{self, Chattering};
+use crate::control::gains::{paper_hcm, single_joint, Law};
+use crate::control::{
+    BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired,
+    EstimatorConfig, GainError, Measurement, Output, PerJoint, ResistiveTerm, StateEstimator,
+};
+
+/// Axis names in the model's order.
+pub const AXIS_NAMES: [&str; AXES] = [
+    "l1", "l2", "l3", "l4", "phi1", "phi2", "travel1", "travel2",
+];
+
+/// Which of the paper's two simulation cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Case {
+    /// Disturbances switched on at 12 s (BC vs ABSMC+NDO).
+    One,
+    /// Disturbances from 0 s (ABSMC vs ABSMC+NDO).
+    Two,
+}
+
+impl Case {
+    /// The case's number, 1 or 2.
+    pub fn number(self) -> u8 {
+        match self {
+            Self::One => 1,
+            Self::Two => 2,
+        }
+    }
+
+    /// When the disturbances switch on (s).
+    pub fn disturbance_on_at(self) -> f64 {
+        match self {
+            Self::One => 12.0,
+            Self::Two => 0.0,
+        }
+    }
+
+    /// The paper's comparison for this case: (baseline, proposed).
+    pub fn paper_comparison(self) -> (Law, Law) {
+        match self {
+            Self::One => (Law::Bc, Law::AbsmcNdo),
+            Self::Two => (Law::Absmc, Law::AbsmcNdo),
+        }
+    }
+}
+
+/// How one closed-loop run is set up.
+#[derive(Debug, Clone, Copy)]
+pub struct RunOptions {
+    /// The paper's case.
+    pub case: Case,
+    /// The law on all eight axes (the paper's gains for it).
+    pub law: Law,
+    /// Simulated time (s); `None` for the trajectory's duration.
+    pub duration: Option<f64>,
+    /// Keep a record of every cycle (for `--out`).
+    pub record: bool,
+    /// The state estimator's options.
+    pub estimator: EstimatorConfig,
+    /// The voltage law's resistive term.
+    pub resistive_term: ResistiveTerm,
+}
+
+impl RunOptions {
+    /// The whole trajectory, no record, the default estimator.
+    pub fn new(case: Case, law: Law) -> Self {
+        Self {
+            case,
+            law,
+            duration: None,
+            record: false,
+            estimator: EstimatorConfig::default(),
+            resistive_term: ResistiveTerm::default(),
+        }
+    }
+}
+
+/// One controller cycle as logged to CSV.
+#[derive(Debug, Clone, Copy)]
+pub struct CycleRecord {
+    /// Time (s).
+    pub t: f64,
+    /// Desired positions.
+    pub desired: [f64; AXES],
+    /// True positions.
+    pub actual: [f64; AXES],
+    /// True currents (A).
+    pub current: [f64; AXES],
+    /// Applied voltages after the DAC (V).
+    pub voltage: [f64; AXES],
+    /// True lumped mechanical disturbance seen by the nominal model (N, N·m).
+    pub d1: [f64; AXES],
+    /// Estimated `d̂1`.
+    pub d1_hat: [f64; AXES],
+    /// True lumped electrical disturbance (V).
+    pub d2: [f64; AXES],
+    /// Estimated `d̂2`.
+    pub d2_hat: [f64; AXES],
+    /// Adapted switching gain `δ̂`.
+    pub delta_hat: [f64; AXES],
+    /// Sliding variable `s` (A; zero for BC).
+    pub s: [f64; AXES],
+    /// Current error `z3 = i − α2` (A).
+    pub z3: [f64; AXES],
+}
+
+/// Root mean square errors over a time window, per axis.
+#[derive(Debug, Clone, Copy, Default)]
+struct Accumulator {
+    sum: [f64; AXES],
+    count: usize,
+}
+
+impl Accumulator {
+    fn add(&mut self, error: &[f64; AXES]) {
+        for (s, e) in self.sum.iter_mut().zip(error) {
+            *s += e * e;
+        }
+        self.count += 1;
+    }
+
+    fn rmse(&self) -> Option<[f64; AXES]> {
+        (self.count > 0).then(|| self.sum.map(|s| (s / self.count as f64).sqrt()))
+    }
+}
+
+/// The outcome of one closed-loop run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// The case run.
+    pub case: Case,
+    /// The law run.
+    pub law: Law,
+    /// Simulated time (s).
+    pub duration: f64,
+    /// Control period (s).
+    pub period: f64,
+    /// RMSE per axis over the whole run (m or rad).
+    pub rmse: [f64; AXES],
+    /// RMSE before the disturbances switch on (case 1 only).
+    pub rmse_before: Option<[f64; AXES]>,
+    /// RMSE from the switch-on onwards (case 1 only).
+    pub rmse_after: Option<[f64; AXES]>,
+    /// Largest |error| per axis.
+    pub max_error: [f64; AXES],
+    /// Chattering of each axis' voltage.
+    pub chattering: [Chattering; AXES],
+    /// Cycles in which some voltage was clamped.
+    pub clamped_cycles: usize,
+    /// Every cycle, when recorded.
+    pub records: Vec<CycleRecord>,
+}
+
+/// A run could not be set up or written.
+#[derive(Debug, thiserror::Error)]
+pub enum SimulateError {
+    /// The paper's gains were rejected (a defect) or the voltage limit is invalid.
+    #[error("controller configuration: {0}")]
+    Gains(#[from] GainError),
+    /// The model's configuration could not be loaded.
+    #[error(transparent)]
+    Config(#[from] hcm_model::ConfigError),
+    /// The CSV could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The operating system's reason.
+        source: std::io::Error,
+    },
+}
+
+fn split_desired(all: &hcm_model::DesiredState) -> (Desired<6>, [Desired<1>; 2]) {
+    let six = Desired {
+        position: all.q.fixed_rows::<6>(0).into_owned(),
+        velocity: all.qd.fixed_rows::<6>(0).into_owned(),
+        acceleration: all.qdd.fixed_rows::<6>(0).into_owned(),
+        jerk: all.qddd.fixed_rows::<6>(0).into_owned(),
+    };
+    let one = |k: usize| Desired {
+        position: Vector::<1>::new(all.q[k]),
+        velocity: Vector::<1>::new(all.qd[k]),
+        acceleration: Vector::<1>::new(all.qdd[k]),
+        jerk: Vector::<1>::new(all.qddd[k]),
+    };
+    (six, [one(6), one(7)])
+}
+
+fn split_measurement(all: &Measurement<AXES>) -> (Measurement<6>, [Measurement<1>; 2]) {
+    let six = Measurement {
+        position: all.position.fixed_rows::<6>(0).into_owned(),
+        velocity: all.velocity.fixed_rows::<6>(0).into_owned(),
+        current: all.current.fixed_rows::<6>(0).into_owned(),
+    };
+    let one = |k: usize| Measurement {
+        position: Vector::<1>::new(all.position[k]),
+        velocity: Vector::<1>::new(all.velocity[k]),
+        current: Vector::<1>::new(all.current[k]),
+    };
+    (six, [one(6), one(7)])
+}
+
+/// The eight-axis controller set the simulator (and the daemon) runs.
+pub struct AxisControllers {
+    /// Axes 1–6.
+    pub hcm: BacksteppingController<HcmDynamics, 6>,
+    /// Axes 7 and 8.
+    pub travel: [BacksteppingController<TravelAxis, 1>; 2],
+}
+
+impl AxisControllers {
+    /// The paper's gains for `law` on the nominal models; the travel axes
+    /// take the sliders' gains.
+    pub fn paper(
+        law: Law,
+        hcm: HcmDynamics,
+        travel: [TravelAxis; 2],
+        voltage_limit: f64,
+        resistive_term: ResistiveTerm,
+    ) -> Result<Self, GainError> {
+        let gains = paper_hcm(law);
+        let travel_gains = single_joint(&gains, 0);
+        let config = |gains: ControllerGains<6>| ControllerConfig {
+            resistive_term,
+            ..ControllerConfig::new(gains, PerJoint::splat(voltage_limit))
+        };
+        let travel_config = ControllerConfig {
+            resistive_term,
+            ..ControllerConfig::new(travel_gains, PerJoint::splat(voltage_limit))
+        };
+        let [left, right] = travel;
+        Ok(Self {
+            hcm: BacksteppingController::new(hcm, config(gains))?,
+            travel: [
+                BacksteppingController::new(left, travel_config)?,
+                BacksteppingController::new(right, travel_config)?,
+            ],
+        })
+    }
+
+    /// Steps all three controllers; returns the eight voltages and outputs.
+    pub fn step(&mut self, measured: &Measurement<AXES>, desired: &hcm_model::DesiredState, dt: f64) -> ([f64; AXES], Output<6>, [Output<1>; 2]) {
+        let (m6, [m7, m8]) = split_measurement(measured);
+        let (d6, [d7, d8]) = split_desired(desired);
+        let o6 = self.hcm.step(&m6, &d6, dt);
+        let o7 = self.travel[0].step(&m7, &d7, dt);
+        let o8 = self.travel[1].step(&m8, &d8, dt);
+        let mut u = [0.0; AXES];
+        u[..6].copy_from_slice(o6.voltage.as_slice());
+        u[6] = o7.voltage[0];
+        u[7] = o8.voltage[0];
+        (u, o6, [o7, o8])
+    }
+
+    /// Tells the controllers which voltages the DAC really produced.
+    pub fn applied(&mut self, u: &[f64; AXES]) {
+        self.hcm.applied_voltage(&Vector::<6>::from_column_slice(&u[..6]));
+        self.travel[0].applied_voltage(&Vector::<1>::new(u[6]));
+        self.travel[1].applied_voltage(&Vector::<1>::new(u[7]));
+    }
+}
+
+fn gather(o6: &Output<6>, o1: &[Output<1>; 2], pick: impl Fn(&crate::control::Diagnostics<6>) -> Vector<6>, pick1: impl Fn(&crate::control::Diagnostics<1>) -> Vector<1>) -> [f64; AXES] {
+    let six = pick(&o6.diagnostics);
+    let mut out = [0.0; AXES];
+    out[..6].copy_from_slice(six.as_slice());
+    out[6] = pick1(&o1[0].diagnostics)[0];
+    out[7] = pick1(&o1[1].diagnostics)[0];
+    out
+}
+
+/// Runs one closed loop on the machine `config` along `trajectory`.
+pub fn run(config: &HcmConfig, trajectory: &Trajectory, options: &RunOptions) -> Result<RunResult, SimulateError> {
+    options.estimator.validate()?;
+    let switch_on = options.case.disturbance_on_at();
+    let deviated = PlantOptions {
+        disturbance_on_at: switch_on,
+        ..PlantOptions::from_config(config)
+    };
+    // The paper's lumped disturbances include the model error (w1, w2 in
+    // eq. 4), and case 1 has "no disturbances" before the switch-on: there
+    // the machine is the nominal one, and the deviated machine takes over
+    // the state at the switch-on.
+    let (mut plant, mut deviated_later) = if switch_on > 0.0 {
+        let nominal = PlantOptions {
+            deviation: 0.0,
+            ..deviated
+        };
+        (Plant::new(config, nominal), Some(Plant::new(config, deviated)))
+    } else {
+        (Plant::new(config, deviated), None)
+    };
+    let sensors = Sensors::from_config(config);
+    let mut controllers = AxisControllers::paper(
+        options.law,
+        plant.nominal_hcm().clone(),
+        [plant.nominal_travel(0).clone(), plant.nominal_travel(1).clone()],
+        config.drive.voltage_limit,
+        options.resistive_term,
+    )?;
+    let mut estimator = StateEstimator::<AXES>::new(options.estimator);
+
+    let period = 1.0 / config.plant.control_rate_hz;
+    let duration = options.duration.unwrap_or_else(|| trajectory.duration());
+    let cycles = (duration / period).round() as usize;
+    let start = trajectory.eval(0.0);
+    let rest = plant.rest_state(&start.q);
+    plant.set_state(rest);
+
+    let (mut whole, mut before, mut after) = (Accumulator::default(), Accumulator::default(), Accumulator::default());
+    let mut max_error = [0.0f64; AXES];
+    let mut voltages: Vec<[f64; AXES]> = Vec::with_capacity(cycles);
+    let mut records = Vec::with_capacity(if options.record { cycles } else { 0 });
+    let mut clamped_cycles = 0;
+
+    for k in 0..cycles {
+        let t = k as f64 * period;
+        if t >= switch_on {
+            if let Some(mut later) = deviated_later.take() {
+                later.set_state(*plant.state());
+                plant = later;
+            }
+        }
+        let truth = *plant.state();
+        let q: [f64; AXES] = truth.q.into();
+        let i: [f64; AXES] = truth.i.into();
+        let q_measured = sensors.positions_from_counts(&sensors.encoder_counts(&q));
+        let i_measured = sensors.currents_from_adc(&sensors.adc_counts(&i));
+        let measured = estimator.update(
+            &Vector::<AXES>::from(q_measured),
+            &Vector::<AXES>::from(i_measured),
+            period,
+        );
+        let desired = trajectory.eval(t);
+
+        let error: [f64; AXES] = std::array::from_fn(|a| q[a] - desired.q[a]);
+        whole.add(&error);
+        if options.case == Case::One {
+            if t < switch_on { before.add(&error) } else { after.add(&error) }
+        }
+        for (m, e) in max_error.iter_mut().zip(&error) {
+            *m = m.max(e.abs());
+        }
+
+        let (u, o6, o1) = controllers.step(&measured, &desired, period);
+        let applied = sensors.voltages_from_dac(&sensors.dac_counts(&u));
+        controllers.applied(&applied);
+        if o6.diagnostics.clamped.iter().chain(o1.iter().flat_map(|o| o.diagnostics.clamped.iter())).any(|c| *c) {
+            clamped_cycles += 1;
+        }
+        voltages.push(applied);
+
+        if options.record {
+            let disturbances = plant.applied_disturbances();
+            records.push(CycleRecord {
+                t,
+                desired: desired.q.into(),
+                actual: q,
+                current: i,
+                voltage: applied,
+                d1: disturbances.d1_lumped.into(),
+                d1_hat: gather(&o6, &o1, |d| d.d1_hat, |d| d.d1_hat),
+                d2: disturbances.d2_lumped.into(),
+                d2_hat: gather(&o6, &o1, |d| d.d2_hat, |d| d.d2_hat),
+                delta_hat: gather(&o6, &o1, |d| d.delta_hat, |d| d.delta_hat),
+                s: gather(&o6, &o1, |d| d.s, |d| d.s),
+                z3: gather(&o6, &o1, |d| d.z3, |d| d.z3),
+            });
+        }
+        plant.advance(&applied, t, period);
+    }
+
+    let chattering = std::array::from_fn(|a| {
+        let signal: Vec<f64> = voltages.iter().map(|u| u[a]).collect();
+        chattering::measure(&signal, period, 50.0)
+    });
+    Ok(RunResult {
+        case: options.case,
+        law: options.law,
+        duration,
+        period,
+        rmse: whole.rmse().unwrap_or([0.0; AXES]),
+        rmse_before: before.rmse(),
+        rmse_after: after.rmse(),
+        max_error,
+        chattering,
+        clamped_cycles,
+        records,
+    })
+}
+
+/// Writes every recorded cycle of `result` to `dir/case<N>-<law>.csv`.
+pub fn write_csv(result: &RunResult, dir: &Path) -> Result<PathBuf, SimulateError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| SimulateError::Io { path, source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let path = dir.join(format!("case{}-{}.csv", result.case.number(), result.law.name()));
+    let file = std::fs::File::create(&path).map_err(io(&path))?;
+    let mut out = std::io::BufWriter::new(file);
+    let columns = [
+        "q_desired", "q", "i", "u", "d1", "d1_hat", "d2", "d2_hat", "delta_hat", "s", "z3",
+    ];
+    let mut header = String::from("t");
+    for column in columns {
+        for axis in AXIS_NAMES {
+            header.push_str(&format!(",{column}_{axis}"));
+        }
+    }
+    writeln!(out, "{header}").map_err(io(&path))?;
+    for r in &result.records {
+        let mut line = format!("{:.4}", r.t);
+        for values in [&r.desired, &r.actual, &r.current, &r.voltage, &r.d1, &r.d1_hat, &r.d2, &r.d2_hat, &r.delta_hat, &r.s, &r.z3] {
+            for v in values {
+                line.push_str(&format!(",{v:.9e}"));
+            }
+        }
+        writeln!(out, "{line}").map_err(io(&path))?;
+    }
+    out.flush().map_err(io(&path))?;
+    Ok(path)
+}
+
+/// The paper's Table 3 (case 2): (ABSMC, ABSMC+NDO) for the first slider,
+/// the second slider and the active wheel (m, m, rad).
+pub const PAPER_TABLE_3: [(&str, usize, f64, f64); 3] = [
+    ("First slider", 0, 27.1e-5, 3.4e-5),
+    ("Second slider", 1, 27.1e-5, 3.4e-5),
+    ("Active wheel", 4, 7.8e-3, 6.1e-4),
+];
