@@ -16,7 +16,8 @@ use hcm_model::{HcmConfig, HcmDynamics, Trajectory, Vector};
 fn hcm_controller(law: Law) -> BacksteppingController<HcmDynamics, 6> {
     let config = HcmConfig::shipped();
     let model = HcmDynamics::from_config(&config);
-    let controller_config = ControllerConfig::new(paper_hcm(law), PerJoint::splat(config.drive.voltage_limit));
+    let controller_config =
+        ControllerConfig::new(paper_hcm(law), PerJoint::splat(config.drive.voltage_limit));
     BacksteppingController::new(model, controller_config).expect("the paper's gains are valid")
 }
 

@@ -4,6 +4,6 @@
 //! the loop over eight servo drives with the ABSMC+NDO controller in a pinned
 //! real-time thread, and serves operators over a local Unix socket.
 
-pub mod control;
 pub mod commands;
+pub mod control;
 pub mod simulate;

@@ -12,7 +12,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use hcm_model::{
-    HcmConfig, HcmDynamics, Plant, PlantOptions, Sensors, TravelAxis, Trajectory, Vector, AXES,
+    HcmConfig, HcmDynamics, Plant, PlantOptions, Sensors, Trajectory, TravelAxis, Vector, AXES,
 };
 use serde::Serialize;
 
@@ -24,9 +24,7 @@ use crate::control::{
 };
 
 /// Axis names in the model's order.
-pub const AXIS_NAMES: [&str; AXES] = [
-    "l1", "l2", "l3", "l4", "phi1", "phi2", "travel1", "travel2",
-];
+pub const AXIS_NAMES: [&str; AXES] = ["l1", "l2", "l3", "l4", "phi1", "phi2", "travel1", "travel2"];
 
 /// Which of the paper's two simulation cases.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -258,7 +256,12 @@ impl AxisControllers {
     }
 
     /// Steps all three controllers; returns the eight voltages and outputs.
-    pub fn step(&mut self, measured: &Measurement<AXES>, desired: &hcm_model::DesiredState, dt: f64) -> ([f64; AXES], Output<6>, [Output<1>; 2]) {
+    pub fn step(
+        &mut self,
+        measured: &Measurement<AXES>,
+        desired: &hcm_model::DesiredState,
+        dt: f64,
+    ) -> ([f64; AXES], Output<6>, [Output<1>; 2]) {
         let (m6, [m7, m8]) = split_measurement(measured);
         let (d6, [d7, d8]) = split_desired(desired);
         let o6 = self.hcm.step(&m6, &d6, dt);
@@ -273,13 +276,19 @@ impl AxisControllers {
 
     /// Tells the controllers which voltages the DAC really produced.
     pub fn applied(&mut self, u: &[f64; AXES]) {
-        self.hcm.applied_voltage(&Vector::<6>::from_column_slice(&u[..6]));
+        self.hcm
+            .applied_voltage(&Vector::<6>::from_column_slice(&u[..6]));
         self.travel[0].applied_voltage(&Vector::<1>::new(u[6]));
         self.travel[1].applied_voltage(&Vector::<1>::new(u[7]));
     }
 }
 
-fn gather(o6: &Output<6>, o1: &[Output<1>; 2], pick: impl Fn(&crate::control::Diagnostics<6>) -> Vector<6>, pick1: impl Fn(&crate::control::Diagnostics<1>) -> Vector<1>) -> [f64; AXES] {
+fn gather(
+    o6: &Output<6>,
+    o1: &[Output<1>; 2],
+    pick: impl Fn(&crate::control::Diagnostics<6>) -> Vector<6>,
+    pick1: impl Fn(&crate::control::Diagnostics<1>) -> Vector<1>,
+) -> [f64; AXES] {
     let six = pick(&o6.diagnostics);
     let mut out = [0.0; AXES];
     out[..6].copy_from_slice(six.as_slice());
@@ -289,7 +298,11 @@ fn gather(o6: &Output<6>, o1: &[Output<1>; 2], pick: impl Fn(&crate::control::Di
 }
 
 /// Runs one closed loop on the machine `config` along `trajectory`.
-pub fn run(config: &HcmConfig, trajectory: &Trajectory, options: &RunOptions) -> Result<RunResult, SimulateError> {
+pub fn run(
+    config: &HcmConfig,
+    trajectory: &Trajectory,
+    options: &RunOptions,
+) -> Result<RunResult, SimulateError> {
     options.estimator.validate()?;
     let switch_on = options.case.disturbance_on_at();
     let deviated = PlantOptions {
@@ -305,7 +318,10 @@ pub fn run(config: &HcmConfig, trajectory: &Trajectory, options: &RunOptions) ->
             deviation: 0.0,
             ..deviated
         };
-        (Plant::new(config, nominal), Some(Plant::new(config, deviated)))
+        (
+            Plant::new(config, nominal),
+            Some(Plant::new(config, deviated)),
+        )
     } else {
         (Plant::new(config, deviated), None)
     };
@@ -313,7 +329,10 @@ pub fn run(config: &HcmConfig, trajectory: &Trajectory, options: &RunOptions) ->
     let mut controllers = AxisControllers::paper(
         options.law,
         plant.nominal_hcm().clone(),
-        [plant.nominal_travel(0).clone(), plant.nominal_travel(1).clone()],
+        [
+            plant.nominal_travel(0).clone(),
+            plant.nominal_travel(1).clone(),
+        ],
         config.drive.voltage_limit,
         options.resistive_term,
     )?;
@@ -326,7 +345,11 @@ pub fn run(config: &HcmConfig, trajectory: &Trajectory, options: &RunOptions) ->
     let rest = plant.rest_state(&start.q);
     plant.set_state(rest);
 
-    let (mut whole, mut before, mut after) = (Accumulator::default(), Accumulator::default(), Accumulator::default());
+    let (mut whole, mut before, mut after) = (
+        Accumulator::default(),
+        Accumulator::default(),
+        Accumulator::default(),
+    );
     let mut max_error = [0.0f64; AXES];
     let mut voltages: Vec<[f64; AXES]> = Vec::with_capacity(cycles);
     let mut records = Vec::with_capacity(if options.record { cycles } else { 0 });
@@ -355,7 +378,11 @@ pub fn run(config: &HcmConfig, trajectory: &Trajectory, options: &RunOptions) ->
         let error: [f64; AXES] = std::array::from_fn(|a| q[a] - desired.q[a]);
         whole.add(&error);
         if options.case == Case::One {
-            if t < switch_on { before.add(&error) } else { after.add(&error) }
+            if t < switch_on {
+                before.add(&error)
+            } else {
+                after.add(&error)
+            }
         }
         for (m, e) in max_error.iter_mut().zip(&error) {
             *m = m.max(e.abs());
@@ -364,7 +391,13 @@ pub fn run(config: &HcmConfig, trajectory: &Trajectory, options: &RunOptions) ->
         let (u, o6, o1) = controllers.step(&measured, &desired, period);
         let applied = sensors.voltages_from_dac(&sensors.dac_counts(&u));
         controllers.applied(&applied);
-        if o6.diagnostics.clamped.iter().chain(o1.iter().flat_map(|o| o.diagnostics.clamped.iter())).any(|c| *c) {
+        if o6
+            .diagnostics
+            .clamped
+            .iter()
+            .chain(o1.iter().flat_map(|o| o.diagnostics.clamped.iter()))
+            .any(|c| *c)
+        {
             clamped_cycles += 1;
         }
         voltages.push(applied);
@@ -415,11 +448,25 @@ pub fn write_csv(result: &RunResult, dir: &Path) -> Result<PathBuf, SimulateErro
         move |source| SimulateError::Io { path, source }
     };
     std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let path = dir.join(format!("case{}-{}.csv", result.case.number(), result.law.name()));
+    let path = dir.join(format!(
+        "case{}-{}.csv",
+        result.case.number(),
+        result.law.name()
+    ));
     let file = std::fs::File::create(&path).map_err(io(&path))?;
     let mut out = std::io::BufWriter::new(file);
     let columns = [
-        "q_desired", "q", "i", "u", "d1", "d1_hat", "d2", "d2_hat", "delta_hat", "s", "z3",
+        "q_desired",
+        "q",
+        "i",
+        "u",
+        "d1",
+        "d1_hat",
+        "d2",
+        "d2_hat",
+        "delta_hat",
+        "s",
+        "z3",
     ];
     let mut header = String::from("t");
     for column in columns {
@@ -430,7 +477,19 @@ pub fn write_csv(result: &RunResult, dir: &Path) -> Result<PathBuf, SimulateErro
     writeln!(out, "{header}").map_err(io(&path))?;
     for r in &result.records {
         let mut line = format!("{:.4}", r.t);
-        for values in [&r.desired, &r.actual, &r.current, &r.voltage, &r.d1, &r.d1_hat, &r.d2, &r.d2_hat, &r.delta_hat, &r.s, &r.z3] {
+        for values in [
+            &r.desired,
+            &r.actual,
+            &r.current,
+            &r.voltage,
+            &r.d1,
+            &r.d1_hat,
+            &r.d2,
+            &r.d2_hat,
+            &r.delta_hat,
+            &r.s,
+            &r.z3,
+        ] {
             for v in values {
                 line.push_str(&format!(",{v:.9e}"));
             }

@@ -10,7 +10,9 @@ use serde_json::{json, Map, Value};
 
 use crate::control::gains::Law;
 use crate::control::{EstimatorConfig, ResistiveTerm};
-use crate::simulate::{self, Case, RunOptions, RunResult, SimulateError, AXIS_NAMES, PAPER_TABLE_3};
+use crate::simulate::{
+    self, Case, RunOptions, RunResult, SimulateError, AXIS_NAMES, PAPER_TABLE_3,
+};
 
 /// The paper's cases.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -143,7 +145,11 @@ pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
 }
 
 fn per_axis(values: &[f64; 8]) -> Value {
-    let map: Map<String, Value> = AXIS_NAMES.iter().zip(values).map(|(n, v)| (n.to_string(), json!(v))).collect();
+    let map: Map<String, Value> = AXIS_NAMES
+        .iter()
+        .zip(values)
+        .map(|(n, v)| (n.to_string(), json!(v)))
+        .collect();
     Value::Object(map)
 }
 
@@ -164,10 +170,15 @@ fn run_json(result: &RunResult) -> Map<String, Value> {
     let chattering: Map<String, Value> = AXIS_NAMES
         .iter()
         .zip(&result.chattering)
-        .map(|(n, c)| (n.to_string(), json!({
-            "total_variation_v_per_s": c.total_variation_per_second,
-            "rms_above_50hz_v": c.rms_above_cutoff,
-        })))
+        .map(|(n, c)| {
+            (
+                n.to_string(),
+                json!({
+                    "total_variation_v_per_s": c.total_variation_per_second,
+                    "rms_above_50hz_v": c.rms_above_cutoff,
+                }),
+            )
+        })
         .collect();
     object.insert("chattering".into(), Value::Object(chattering));
     object.insert("clamped_cycles".into(), json!(result.clamped_cycles));
@@ -222,7 +233,11 @@ fn table_report(results: &[RunResult]) -> String {
         let label = format!("{} ({}, {})", row.0, AXIS_NAMES[row.1], unit(row.1));
         out.push_str(&format!("{label:<19}"));
         for r in results {
-            out.push_str(&format!("  {:>11.3e} {:>9}", r.rmse[row.1], paper(r.law, row)));
+            out.push_str(&format!(
+                "  {:>11.3e} {:>9}",
+                r.rmse[row.1],
+                paper(r.law, row)
+            ));
         }
         out.push('\n');
     }
@@ -231,7 +246,11 @@ fn table_report(results: &[RunResult]) -> String {
     let split = case == Case::One;
     for r in results {
         if split {
-            out.push_str(&format!(" {:>12} {:>12}", format!("{} <12s", display_name(r.law)), format!("{} >=12s", display_name(r.law))));
+            out.push_str(&format!(
+                " {:>12} {:>12}",
+                format!("{} <12s", display_name(r.law)),
+                format!("{} >=12s", display_name(r.law))
+            ));
         } else {
             out.push_str(&format!(" {:>12}", display_name(r.law)));
         }
@@ -244,7 +263,9 @@ fn table_report(results: &[RunResult]) -> String {
         out.push_str(&format!("{:<14}", format!("{name} ({})", unit(axis))));
         for r in results {
             match (split, r.rmse_before, r.rmse_after) {
-                (true, Some(b), Some(a)) => out.push_str(&format!(" {:>12.3e} {:>12.3e}", b[axis], a[axis])),
+                (true, Some(b), Some(a)) => {
+                    out.push_str(&format!(" {:>12.3e} {:>12.3e}", b[axis], a[axis]))
+                }
                 _ => out.push_str(&format!(" {:>12.3e}", r.rmse[axis])),
             }
         }
@@ -270,13 +291,22 @@ fn table_report(results: &[RunResult]) -> String {
         out.push_str(&format!("{name:<8}"));
         for r in results {
             let c = &r.chattering[axis];
-            out.push_str(&format!("  {:>10}: {:>9.1} / {:<9.3e}", display_name(r.law), c.total_variation_per_second, c.rms_above_cutoff));
+            out.push_str(&format!(
+                "  {:>10}: {:>9.1} / {:<9.3e}",
+                display_name(r.law),
+                c.total_variation_per_second,
+                c.rms_above_cutoff
+            ));
         }
         out.push('\n');
     }
     for r in results {
         if r.clamped_cycles > 0 {
-            out.push_str(&format!("{}: voltage clamped in {} cycles\n", display_name(r.law), r.clamped_cycles));
+            out.push_str(&format!(
+                "{}: voltage clamped in {} cycles\n",
+                display_name(r.law),
+                r.clamped_cycles
+            ));
         }
     }
     out

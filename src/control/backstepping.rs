@@ -91,7 +91,10 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
                     ndo.mechanical.set_rate(observer.p2.0);
                     ndo.electrical.set_rate(observer.p3.0);
                 }
-                None => self.ndo = Some(Ndo::new(observer.p2.0, observer.p3.0)),
+                None => {
+                    let motors = *self.model.motors();
+                    self.ndo = Some(Ndo::new(observer.p2.0, observer.p3.0, &motors))
+                }
             },
             _ => self.ndo = None,
         }
@@ -188,13 +191,10 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
         let (d1_force, d2_volts) = match &mut self.ndo {
             Some(ndo) => {
                 let sample = NdoSample {
-                    mechanical_momentum: at.mass * v,
-                    mechanical_known: self.torque_gain.component_mul(&i)
-                        + at.coriolis.transpose() * v
-                        - at.gravity,
-                    electrical_momentum: self.inductance.component_mul(&i),
-                    electrical_known: -self.resistance.component_mul(&i)
-                        - self.back_emf.component_mul(&v),
+                    momentum: at.mass * v,
+                    smooth_force: at.coriolis.transpose() * v - at.gravity,
+                    velocity: v,
+                    current: i,
                 };
                 ndo.update(&sample, &self.applied, dt)
             }
@@ -271,6 +271,22 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
             }
         };
 
+        // The drive holds u over the period while the speed and the current
+        // keep changing: add the half-period rise of the back EMF and of the
+        // resistive drop, so the period's mean voltage balance is the one the
+        // continuous-time law asks for.
+        let unclamped = if self.config.hold_compensation {
+            let current_rate =
+                (unclamped - self.resistance.component_mul(&i) - self.back_emf.component_mul(&v)
+                    + d2_volts)
+                    .component_div(&self.inductance);
+            unclamped
+                + (self.resistance.component_mul(&current_rate)
+                    + self.back_emf.component_mul(&acceleration))
+                    * (0.5 * dt)
+        } else {
+            unclamped
+        };
         let limit = &self.config.voltage_limit.0;
         let voltage = unclamped.zip_map(limit, |u, l| u.clamp(-l, l));
         let mut clamped = [false; N];

@@ -31,7 +31,7 @@ pub struct EstimatorConfig {
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
-        Self { bandwidth: 200.0 }
+        Self { bandwidth: 400.0 }
     }
 }
 

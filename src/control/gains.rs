@@ -349,6 +349,10 @@ pub struct ControllerConfig<const N: usize> {
     /// The resistive feed-forward of the voltage law.
     #[serde(default)]
     pub resistive_term: ResistiveTerm,
+    /// Compensate the zero-order hold: add the half-period rise of the back
+    /// EMF and of the resistive drop to the held voltage (default true).
+    #[serde(default = "default_true")]
+    pub hold_compensation: bool,
 }
 
 fn default_true() -> bool {
@@ -364,6 +368,7 @@ impl<const N: usize> ControllerConfig<N> {
             alpha_dot: AlphaDot::default(),
             anti_windup: true,
             resistive_term: ResistiveTerm::default(),
+            hold_compensation: true,
         }
     }
 

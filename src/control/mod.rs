@@ -17,8 +17,8 @@ pub mod sliding;
 pub use backstepping::BacksteppingController;
 pub use estimator::{EstimatorConfig, StateEstimator};
 pub use gains::{
-    Adaptation, AlphaDot, BcGains, ControllerConfig, ControllerGains, GainError, NdoGains, ResistiveTerm,
-    PerJoint, SlidingGains, Switching,
+    Adaptation, AlphaDot, BcGains, ControllerConfig, ControllerGains, GainError, NdoGains,
+    PerJoint, ResistiveTerm, SlidingGains, Switching,
 };
 pub use ndo::Ndo;
 

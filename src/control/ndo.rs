@@ -14,15 +14,24 @@
 //! behaviour of eq. (10) with `l = diag(p2, p3)`.
 //!
 //! Discretisation: between two samples `k−1, k` the balance integrates to
-//! `P_k − P_{k−1} = ∫F + d·T`; the integral is taken by the trapezoidal rule
-//! for the state-dependent part and exactly for the voltage, which the drive
-//! holds over the period. That gives a raw disturbance sample, which the
-//! observer low-passes with the exact zero-order-hold step of `d̂̇ = p(d − d̂)`:
+//! `P_k − P_{k−1} = ∫F + d·T`. The voltage is held by the drive, so its
+//! integral is exact; `Cᵀq̇ − G` is smooth and taken by the trapezoidal rule.
+//! The current is *not* smooth within a period: under a held voltage the back
+//! EMF ramps with the speed and the current bends with the armature's time
+//! constant `L/R` (comparable to the period), so the trapezoid would read a
+//! per-period droop as a disturbance proportional to the acceleration. Its
+//! integral is therefore taken from the armature equation solved exactly
+//! over the period (held `u + d̂2`, back EMF linear between the samples),
+//! corrected to end at the measured current (the correction being the
+//! response to a constant voltage error) — see [`mean_current`].
+//!
+//! That gives a raw disturbance sample, which the observer low-passes with
+//! the exact zero-order-hold step of `d̂̇ = p(d − d̂)`:
 //! `d̂ ← d̂ + (1 − e^{−pT})(d_raw − d̂)`. The recursion is stable for any `pT`
 //! (forward Euler would need `pT < 2`) and reaches 1 % of a step in
 //! `ln(100)/p` seconds.
 
-use hcm_model::Vector;
+use hcm_model::{MotorSet, Vector};
 
 /// One channel of the observer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,13 +56,14 @@ impl<const N: usize> MomentumObserver<N> {
     }
 
     /// Feeds the sample at the end of a period of length `dt`: the momentum
-    /// `P`, the state-dependent known force `F(x)` now, and the input that was
-    /// held over the period. Returns the updated estimate.
+    /// `P`, the smooth known force `F(x)` now (integrated by the trapezoidal
+    /// rule), and the mean over the period of the rest of the known force
+    /// (held inputs, exactly integrated terms). Returns the updated estimate.
     pub fn update(
         &mut self,
         momentum: &Vector<N>,
         known: &Vector<N>,
-        held_input: &Vector<N>,
+        period_mean: &Vector<N>,
         dt: f64,
     ) -> Vector<N> {
         if let Some((previous_momentum, previous_known)) = self.previous {
@@ -64,7 +74,7 @@ impl<const N: usize> MomentumObserver<N> {
                 }
                 let raw = (momentum - previous_momentum) / dt
                     - (previous_known + known) * 0.5
-                    - held_input;
+                    - period_mean;
                 self.estimate += self.blend.component_mul(&(raw - self.estimate));
             }
         }
@@ -98,6 +108,8 @@ pub struct Ndo<const N: usize> {
     pub mechanical: MomentumObserver<N>,
     /// The electrical channel.
     pub electrical: MomentumObserver<N>,
+    motors: MotorSet<N>,
+    previous: Option<(Vector<N>, Vector<N>)>,
 }
 
 /// What the observer needs from one sample, computed by the controller from
@@ -105,21 +117,59 @@ pub struct Ndo<const N: usize> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NdoSample<const N: usize> {
     /// `M(q) q̇`.
-    pub mechanical_momentum: Vector<N>,
-    /// `K i + Cᵀ(q, q̇) q̇ − G(q)`.
-    pub mechanical_known: Vector<N>,
-    /// `L i`.
-    pub electrical_momentum: Vector<N>,
-    /// `−R i − Kb q̇`.
-    pub electrical_known: Vector<N>,
+    pub momentum: Vector<N>,
+    /// `Cᵀ(q, q̇) q̇ − G(q)`.
+    pub smooth_force: Vector<N>,
+    /// Measured joint velocity `q̇`.
+    pub velocity: Vector<N>,
+    /// Measured armature current `i`.
+    pub current: Vector<N>,
+}
+
+/// The mean armature current over a period `T` in which the voltage `e0` net
+/// of the back EMF at the start is held and the back EMF changes linearly by
+/// `−de·T` (i.e. `e(t) = e0 + de·t`), starting at `i0` and measured `i1` at
+/// the end; `R, L` are the armature's resistance and inductance.
+///
+/// The solution of `L i̇ + R i = e(t)` is integrated exactly; the difference
+/// between its end value and `i1` is attributed to a constant unknown voltage
+/// over the period, whose response `c(1 − e^{−t/τ})` is integrated exactly
+/// too. Falls back to the trapezoid when `R` or `L` is not positive.
+pub fn mean_current(
+    i0: f64,
+    i1: f64,
+    e0: f64,
+    de: f64,
+    resistance: f64,
+    inductance: f64,
+    period: f64,
+) -> f64 {
+    if !(resistance > 0.0 && inductance > 0.0 && period > 0.0) {
+        return 0.5 * (i0 + i1);
+    }
+    let tau = inductance / resistance;
+    let decay = (-period / tau).exp();
+    let settle = tau * (1.0 - decay);
+    // Particular solution i_p(t) = (e0 − de·τ)/R + de·t/R.
+    let start = (e0 - de * tau) / resistance;
+    let slope = de / resistance;
+    let offset = i0 - start;
+    let integral = start * period + 0.5 * slope * period * period + offset * settle;
+    let predicted_end = start + slope * period + offset * decay;
+    let mismatch = i1 - predicted_end;
+    let correction = mismatch * (period - settle) / (1.0 - decay);
+    (integral + correction) / period
 }
 
 impl<const N: usize> Ndo<N> {
-    /// An observer with bandwidths `p2` (mechanical) and `p3` (electrical).
-    pub fn new(p2: Vector<N>, p3: Vector<N>) -> Self {
+    /// An observer with bandwidths `p2` (mechanical) and `p3` (electrical)
+    /// for the motors `motors`.
+    pub fn new(p2: Vector<N>, p3: Vector<N>, motors: &MotorSet<N>) -> Self {
         Self {
             mechanical: MomentumObserver::new(p2),
             electrical: MomentumObserver::new(p3),
+            motors: *motors,
+            previous: None,
         }
     }
 
@@ -131,18 +181,37 @@ impl<const N: usize> Ndo<N> {
         applied_voltage: &Vector<N>,
         dt: f64,
     ) -> (Vector<N>, Vector<N>) {
+        let m = &self.motors;
+        let (v1, i1) = (sample.velocity, sample.current);
+        let (v0, i0) = self.previous.unwrap_or((v1, i1));
+        let d2_previous = *self.electrical.estimate();
+        let mut mean_i = Vector::<N>::zeros();
+        for j in 0..N {
+            let e0 = applied_voltage[j] + d2_previous[j] - m.back_emf[j] * v0[j];
+            let de = if dt > 0.0 {
+                -m.back_emf[j] * (v1[j] - v0[j]) / dt
+            } else {
+                0.0
+            };
+            mean_i[j] = mean_current(i0[j], i1[j], e0, de, m.resistance[j], m.inductance[j], dt);
+        }
+        let mean_v = (v0 + v1) * 0.5;
         let d1 = self.mechanical.update(
-            &sample.mechanical_momentum,
-            &sample.mechanical_known,
-            &Vector::zeros(),
+            &sample.momentum,
+            &sample.smooth_force,
+            &m.torque_gain.component_mul(&mean_i),
             dt,
         );
+        let electrical_mean = applied_voltage
+            - m.resistance.component_mul(&mean_i)
+            - m.back_emf.component_mul(&mean_v);
         let d2 = self.electrical.update(
-            &sample.electrical_momentum,
-            &sample.electrical_known,
-            applied_voltage,
+            &m.inductance.component_mul(&i1),
+            &Vector::zeros(),
+            &electrical_mean,
             dt,
         );
+        self.previous = Some((v1, i1));
         (d1, d2)
     }
 
@@ -150,12 +219,40 @@ impl<const N: usize> Ndo<N> {
     pub fn reset(&mut self) {
         self.mechanical.reset();
         self.electrical.reset();
+        self.previous = None;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The exact mean of an RL circuit's current under a held voltage and a
+    /// linearly changing back EMF, with an unknown constant voltage error.
+    #[test]
+    fn mean_current_is_exact_for_the_armature_equation() {
+        let (r, l, t) = (1.638, 2.87e-3, 1e-3);
+        let (i0, e0, de, unknown) = (0.4, 3.0, -150.0, 0.7);
+        // Integrate L i' = e0 + unknown + de·t − R i finely.
+        let steps = 100_000;
+        let h = t / steps as f64;
+        let (mut i, mut integral) = (i0, 0.0);
+        for k in 0..steps {
+            let time = (k as f64 + 0.5) * h;
+            let rate = |i: f64| (e0 + unknown + de * time - r * i) / l;
+            let mid = i + 0.5 * h * rate(i);
+            integral += h * mid;
+            i += h * rate(mid);
+        }
+        let mean = mean_current(i0, i, e0, de, r, l, t);
+        assert!(
+            (mean - integral / t).abs() < 1e-7,
+            "{mean} vs {}",
+            integral / t
+        );
+        let trapezoid = 0.5 * (i0 + i);
+        assert!((trapezoid - integral / t).abs() > 100.0 * (mean - integral / t).abs());
+    }
 
     /// A mass pushed by a known force and a constant unknown one, sampled
     /// exactly: the estimate converges as e^{−pt}.

@@ -1,0 +1,83 @@
+//! The paper's two simulation cases, run in-process on the model's true
+//! plant with its sensors and trajectory (the same code as
+//! `hcm-gateway simulate`).
+
+use hcm_gateway::control::gains::Law;
+use hcm_gateway::simulate::{self, Case, RunOptions, RunResult, AXIS_NAMES, PAPER_TABLE_3};
+use hcm_model::{HcmConfig, Trajectory};
+
+fn run(case: Case, law: Law) -> RunResult {
+    let config = HcmConfig::shipped();
+    let trajectory = Trajectory::shipped_for(&config);
+    simulate::run(&config, &trajectory, &RunOptions::new(case, law)).expect("the run is set up")
+}
+
+/// Table 3's joints: first slider, second slider, active wheel.
+fn reported() -> impl Iterator<Item = usize> {
+    PAPER_TABLE_3.iter().map(|row| row.1)
+}
+
+#[test]
+fn case2_observer_cuts_rmse_to_a_quarter_or_less_on_every_joint_and_chatters_less() {
+    let absmc = run(Case::Two, Law::Absmc);
+    let ndo = run(Case::Two, Law::AbsmcNdo);
+    for (axis, name) in AXIS_NAMES.iter().enumerate() {
+        let ratio = absmc.rmse[axis] / ndo.rmse[axis];
+        assert!(
+            ratio >= 4.0,
+            "{name}: ABSMC {:.3e} vs ABSMC+NDO {:.3e} (ratio {ratio:.2})",
+            absmc.rmse[axis],
+            ndo.rmse[axis]
+        );
+    }
+    for axis in reported() {
+        // Tracking, not drifting: the error stays small against the motion.
+        assert!(
+            ndo.max_error[axis] < 5e-3,
+            "{}: max error {}",
+            AXIS_NAMES[axis],
+            ndo.max_error[axis]
+        );
+    }
+    assert_eq!(
+        ndo.clamped_cycles, 0,
+        "the default trajectory never needs the clamp"
+    );
+    // Chattering, measured: the observer lets the switching term stay small.
+    for axis in reported() {
+        let (a, n) = (absmc.chattering[axis], ndo.chattering[axis]);
+        assert!(
+            n.total_variation_per_second < a.total_variation_per_second
+                && n.rms_above_cutoff < a.rms_above_cutoff,
+            "{}: ABSMC {a:?} vs ABSMC+NDO {n:?}",
+            AXIS_NAMES[axis]
+        );
+    }
+}
+
+#[test]
+fn case1_bc_tracks_like_absmc_ndo_until_the_disturbances_then_ten_times_worse() {
+    let bc = run(Case::One, Law::Bc);
+    let ndo = run(Case::One, Law::AbsmcNdo);
+    let (bc_before, ndo_before) = (bc.rmse_before.unwrap(), ndo.rmse_before.unwrap());
+    let (bc_after, ndo_after) = (bc.rmse_after.unwrap(), ndo.rmse_after.unwrap());
+    for axis in reported() {
+        let name = AXIS_NAMES[axis];
+        let alike = (bc_before[axis] / ndo_before[axis]).max(ndo_before[axis] / bc_before[axis]);
+        assert!(
+            alike <= 2.0,
+            "{name}: before 12 s BC {:.3e} vs ABSMC+NDO {:.3e} (factor {alike:.2})",
+            bc_before[axis],
+            ndo_before[axis]
+        );
+    }
+    for (axis, name) in AXIS_NAMES.iter().enumerate() {
+        let ratio = bc_after[axis] / ndo_after[axis];
+        assert!(
+            ratio >= 10.0,
+            "{name}: after 12 s BC {:.3e} vs ABSMC+NDO {:.3e} (ratio {ratio:.2})",
+            bc_after[axis],
+            ndo_after[axis]
+        );
+    }
+}
