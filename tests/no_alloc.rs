@@ -10,9 +10,10 @@ use common::{Pendulum, TwoLink};
 use hcm_gateway::control::gains::{paper_hcm, single_joint, Law};
 use hcm_gateway::control::{
     AlphaDot, BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired,
-    EstimatorConfig, PerJoint, StateEstimator,
+    EstimatorConfig, PerJoint, ResistiveTerm, StateEstimator,
 };
-use hcm_model::{JointDynamics, Vector};
+use hcm_gateway::simulate::AxisControllers;
+use hcm_model::{HcmConfig, HcmDynamics, JointDynamics, Trajectory, TravelAxis, Vector};
 
 struct Counting;
 
@@ -117,6 +118,45 @@ fn controller_steps_allocate_nothing() {
             let arm = BacksteppingController::new(TwoLink::new(1.0), config2).unwrap();
             assert_eq!(allocations_in_steps(arm), 0, "{law:?} 2-DOF {alpha_dot:?}");
         }
+    }
+}
+
+#[test]
+fn hcm_and_travel_controllers_allocate_nothing() {
+    let config = HcmConfig::shipped();
+    let trajectory = Trajectory::shipped_for(&config);
+    for law in [Law::Bc, Law::Absmc, Law::AbsmcNdo] {
+        let gains = paper_hcm(law);
+        let model = HcmDynamics::from_config(&config);
+        let six = BacksteppingController::new(
+            model,
+            ControllerConfig::new(gains, PerJoint::splat(100.0)),
+        )
+        .unwrap();
+        assert_eq!(allocations_in_steps(six), 0, "{law:?} 6-DOF HCM");
+
+        let mut all = AxisControllers::paper(
+            law,
+            HcmDynamics::from_config(&config),
+            [
+                TravelAxis::from_config(&config, 0),
+                TravelAxis::from_config(&config, 1),
+            ],
+            100.0,
+            ResistiveTerm::default(),
+        )
+        .unwrap();
+        let mut estimator = StateEstimator::<8>::new(EstimatorConfig::default());
+        let samples: Vec<_> = (0..100)
+            .map(|k| trajectory.eval(6.0 + k as f64 * 1e-3))
+            .collect();
+        let before = allocations();
+        for desired in &samples {
+            let measured = estimator.update(&desired.q, &Vector::<8>::repeat(0.3), 1e-3);
+            let (u, _, _) = all.step(&measured, desired, 1e-3);
+            all.applied(&u);
+        }
+        assert_eq!(allocations() - before, 0, "{law:?} eight axes");
     }
 }
 
