@@ -1,2 +1,18 @@
 //! sim-umac: a fake Turbo PMAC / UMAC that answers the PMAC Ethernet
 //! protocol from a physics simulation of the hybrid conveying mechanism.
+//!
+//! The controller side is sans-IO and clock-free: [`pmac::Controller`] holds
+//! memory, variables, motors and PLCs and advances one servo cycle at a time;
+//! [`command::execute`] runs one command payload for a [`command::Session`].
+
+pub mod command;
+pub mod error;
+pub mod expr;
+pub mod format;
+pub mod lex;
+pub mod memory;
+pub mod motor;
+pub mod mvar;
+pub mod plc;
+pub mod pmac;
+pub mod vars;

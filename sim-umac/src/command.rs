@@ -1,0 +1,970 @@
+//! The online command interpreter: one GETRESPONSE payload in, the reply
+//! text out, framed by the session's I3 (handshake) and I6 (error report).
+//!
+//! Several commands may share a line; each query answers one line, in order.
+//! A command that fails ends its line with `BELL ERRnnn CR` (no ACK); the
+//! lines of a multi-line payload are handled one after another.
+
+use crate::error::{PmacError, ERR_CHAR, ERR_DATA, ERR_IN_USE, ERR_NO_BUFFER, ERR_NO_PROGRAM};
+use crate::expr::{Cursor, Expr};
+use crate::format;
+use crate::lex::{tokenize, Tok};
+use crate::memory::CHANNELS;
+use crate::mvar::MDef;
+use crate::plc::{Statement, PLC_COUNT};
+use crate::pmac::{Controller, Core};
+use crate::vars::{is_hex_ivar, VarKind, VarRef, VarStore, VAR_COUNT};
+
+/// Firmware version `VER` reports (with the real controller's trailing spaces).
+pub const VERSION: &str = "1.947  ";
+/// Card ID `CID` reports: Turbo PMAC2.
+pub const CARD_ID: &str = "602413";
+/// `CPU` reply.
+pub const CPU: &str = "DSP56321";
+/// `TYPE` reply.
+pub const TYPE: &str = "TURBO2";
+
+/// The per-connection state of the command interpreter.
+#[derive(Debug, Clone)]
+pub struct Session {
+    /// Session id (owner of open buffers).
+    pub id: u64,
+    /// I3: I/O handshake (0–3).
+    pub i3: u8,
+    /// I6: error reporting mode (0–3).
+    pub i6: u8,
+    /// The addressed motor (`#n`), 1-based.
+    pub motor: usize,
+    /// The PLC buffer this session holds open.
+    pub open_plc: Option<usize>,
+    epoch: u64,
+}
+
+impl Session {
+    /// A new session with the controller's current I3/I6 as defaults.
+    pub fn new(controller: &mut Controller) -> Self {
+        let id = controller.new_session_id();
+        Self {
+            id,
+            i3: controller.core.ivars[3] as u8,
+            i6: controller.core.ivars[6] as u8,
+            motor: 1,
+            open_plc: None,
+            epoch: controller.epoch(),
+        }
+    }
+}
+
+/// What the interpreter runs commands against: the controller, and the
+/// simulator's own `SIM …` commands.
+pub trait Target {
+    /// The controller.
+    fn controller(&mut self) -> &mut Controller;
+    /// Handle `SIM <rest>`; `rest` is the text after `SIM` up to the line end.
+    /// Reply lines go through `reply`.
+    fn sim_command(&mut self, rest: &str, reply: &mut Reply<'_>) -> Result<(), PmacError>;
+}
+
+impl Target for Controller {
+    fn controller(&mut self) -> &mut Controller {
+        self
+    }
+
+    /// A bare controller knows `SIM STEP n` (run n servo cycles) and `SIM CYCLES`.
+    fn sim_command(&mut self, rest: &str, reply: &mut Reply<'_>) -> Result<(), PmacError> {
+        let toks = tokenize(rest);
+        let mut c = Cursor::new(&toks, rest.len());
+        if c.eat_word("STEP") {
+            let n = c.integer("a cycle count")?;
+            for _ in 0..n {
+                self.servo_cycle();
+            }
+            Ok(())
+        } else if c.eat_word("CYCLES") {
+            reply.line(&self.cycles().to_string());
+            Ok(())
+        } else {
+            Err(c.error("unknown SIM command"))
+        }
+    }
+}
+
+/// Reply text under construction, framed by the session's I3.
+pub struct Reply<'a> {
+    out: &'a mut String,
+    i3: u8,
+}
+
+impl Reply<'_> {
+    /// One reply line.
+    pub fn line(&mut self, text: &str) {
+        if self.i3 == 3 {
+            self.out.push('\n');
+        }
+        self.out.push_str(text);
+        self.out.push('\r');
+    }
+}
+
+/// Variables as seen from a session: I3 and I6 are the session's own.
+struct SessionVars<'a> {
+    core: &'a mut Core,
+    i3: &'a mut u8,
+    i6: &'a mut u8,
+}
+
+impl VarStore for SessionVars<'_> {
+    fn get(&self, var: VarRef) -> f64 {
+        match (var.kind, var.index) {
+            (VarKind::I, 3) => f64::from(*self.i3),
+            (VarKind::I, 6) => f64::from(*self.i6),
+            _ => self.core.get(var),
+        }
+    }
+
+    fn set(&mut self, var: VarRef, value: f64) {
+        match (var.kind, var.index) {
+            (VarKind::I, 3) => *self.i3 = value as u8,
+            (VarKind::I, 6) => *self.i6 = value as u8,
+            _ => self.core.set(var, value),
+        }
+    }
+}
+
+/// How a line ended without error.
+enum LineEnd {
+    /// Normally: acknowledge per I3.
+    Ack,
+    /// With its own terminator already written (SAVE's lone NUL).
+    NoAck,
+}
+
+/// Run one GETRESPONSE (or SENDLINE) payload and return the reply text.
+pub fn execute(target: &mut impl Target, session: &mut Session, text: &str) -> String {
+    let mut out = String::new();
+    let mut any = false;
+    for line in text.split(['\r', '\n', '\0']) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        any = true;
+        execute_line(target, session, line, &mut out);
+    }
+    if !any {
+        acknowledge(session, &mut out);
+    }
+    out
+}
+
+fn acknowledge(session: &Session, out: &mut String) {
+    match session.i3 {
+        0 => {}
+        1 => out.push('\n'),
+        _ => out.push('\u{6}'),
+    }
+}
+
+/// Run one line, appending its reply (and its ACK or error) to `out`.
+pub fn execute_line(target: &mut impl Target, session: &mut Session, line: &str, out: &mut String) {
+    let controller = target.controller();
+    if session.epoch != controller.epoch() {
+        let (i3, i6) = controller.saved_handshake();
+        session.i3 = i3 as u8;
+        session.i6 = i6 as u8;
+        session.open_plc = None;
+        session.epoch = controller.epoch();
+    }
+    match run_line(target, session, line, out) {
+        Ok(LineEnd::Ack) => acknowledge(session, out),
+        Ok(LineEnd::NoAck) => {}
+        Err(e) => {
+            tracing::debug!(line, error = %e, "command refused");
+            out.push('\u{7}');
+            if session.i6 & 1 == 1 {
+                out.push_str(&format!("ERR{:03}\r", e.code));
+            }
+        }
+    }
+}
+
+fn run_line(
+    target: &mut impl Target,
+    session: &mut Session,
+    line: &str,
+    out: &mut String,
+) -> Result<LineEnd, PmacError> {
+    let toks = tokenize(line);
+    let mut c = Cursor::new(&toks, line.len());
+    while !c.at_end() {
+        if let Some(plc) = session.open_plc {
+            if buffer_command(target.controller(), session, plc, &mut c)? {
+                continue;
+            }
+        }
+        let at = c.offset();
+        let Some(tok) = c.next_tok() else { break };
+        let mut reply = Reply {
+            out: &mut *out,
+            i3: session.i3,
+        };
+        match tok {
+            Tok::Hash => {
+                let n = c.integer("a motor number after #")? as usize;
+                if !(1..=CHANNELS).contains(&n) {
+                    return Err(PmacError::new(
+                        ERR_DATA,
+                        at,
+                        format!("motor #{n} does not exist (1-{CHANNELS})"),
+                    ));
+                }
+                session.motor = n;
+            }
+            Tok::Question(1) => {
+                let (w1, w2) = target.controller().motor_status(session.motor);
+                reply.line(&format!("{w1:06X}{w2:06X}"));
+            }
+            Tok::Question(3) => {
+                let (w1, w2) = target.controller().global_status();
+                reply.line(&format!("{w1:06X}{w2:06X}"));
+            }
+            Tok::Reset => {
+                target.controller().reset();
+                let (i3, i6) = target.controller().saved_handshake();
+                session.i3 = i3 as u8;
+                session.i6 = i6 as u8;
+                session.open_plc = None;
+                session.epoch = target.controller().epoch();
+                return Ok(LineEnd::Ack);
+            }
+            Tok::Word(w) => {
+                if VarKind::from_letter(w).is_some() && matches!(c.peek(), Some(Tok::Num { .. })) {
+                    c.back();
+                    variable_command(target.controller(), session, &mut c, &mut reply)?;
+                    continue;
+                }
+                match w.as_str() {
+                    "VER" | "VERSION" => reply.line(VERSION),
+                    "CID" => reply.line(CARD_ID),
+                    "CPU" => reply.line(CPU),
+                    "TYPE" => reply.line(TYPE),
+                    "SAVE" => {
+                        target.controller().save();
+                        out.push('\0');
+                        return Ok(LineEnd::NoAck);
+                    }
+                    "OPEN" => open_plc(target.controller(), session, &mut c, at)?,
+                    "CLOSE" => {}
+                    "CLEAR" => {
+                        return Err(PmacError::new(
+                            ERR_NO_BUFFER,
+                            at,
+                            "CLEAR with no open buffer",
+                        ))
+                    }
+                    "ENABLE" | "DISABLE" => {
+                        let on = w == "ENABLE";
+                        let list = plc_list(&mut c)?;
+                        let controller = target.controller();
+                        for n in list {
+                            let plc = &mut controller.plcs[n];
+                            if on && !plc.program.is_empty() && !plc.program.is_valid() {
+                                return Err(PmacError::new(
+                                    crate::error::ERR_BAD_PROGRAM,
+                                    at,
+                                    format!("PLC {n} failed to compile"),
+                                ));
+                            }
+                            plc.enabled = on;
+                        }
+                    }
+                    "LIST" => {
+                        let list = plc_list(&mut c)?;
+                        for n in list {
+                            for text in target.controller().plcs[n].program.listing() {
+                                reply.line(&text);
+                            }
+                        }
+                    }
+                    "SIM" => {
+                        let rest_at = c.rest_offset();
+                        c.skip_rest();
+                        target.sim_command(&line[rest_at.min(line.len())..], &mut reply)?;
+                    }
+                    "IF" | "ELSE" | "ENDIF" | "ENDI" => {
+                        return Err(PmacError::new(
+                            ERR_NO_BUFFER,
+                            at,
+                            format!("{w} is a program statement and no buffer is open"),
+                        ))
+                    }
+                    "P" | "V" | "F" | "K" | "J" | "O" => {
+                        motor_command(target.controller(), session, w, &mut c, &mut reply, at)?
+                    }
+                    other => {
+                        return Err(PmacError::new(
+                            ERR_DATA,
+                            at,
+                            format!("unrecognised command {other}"),
+                        ))
+                    }
+                }
+            }
+            Tok::Other(ch) if !ch.is_ascii() || ch.is_ascii_control() => {
+                return Err(PmacError::new(
+                    ERR_CHAR,
+                    at,
+                    format!("illegal character {ch:?}"),
+                ))
+            }
+            other => {
+                return Err(PmacError::new(
+                    ERR_DATA,
+                    at,
+                    format!("unrecognised command starting with {other:?}"),
+                ))
+            }
+        }
+    }
+    Ok(LineEnd::Ack)
+}
+
+/// In an open buffer: store program statements, handle CLOSE / CLEAR.
+/// Returns false when the next command is an online command instead.
+fn buffer_command(
+    controller: &mut Controller,
+    session: &mut Session,
+    plc: usize,
+    c: &mut Cursor<'_>,
+) -> Result<bool, PmacError> {
+    let at = c.offset();
+    if c.eat_word("CLOSE") {
+        session.open_plc = None;
+        let program = &mut controller.plcs[plc];
+        program.open_by = None;
+        program.program.compile(at)?;
+        return Ok(true);
+    }
+    if c.eat_word("CLEAR") {
+        controller.plcs[plc].program.clear();
+        return Ok(true);
+    }
+    // M-variable definitions are always online commands.
+    if matches!(c.peek(), Some(Tok::Word(w)) if w == "M") && {
+        let mut probe = c.clone();
+        probe.next_tok();
+        probe.next_tok();
+        probe.peek() == Some(&Tok::Arrow)
+    } {
+        return Ok(false);
+    }
+    match Statement::parse(c)? {
+        Some(statement) => {
+            controller.plcs[plc].program.push(statement);
+            Ok(true)
+        }
+        None => Ok(false),
+    }
+}
+
+fn open_plc(
+    controller: &mut Controller,
+    session: &mut Session,
+    c: &mut Cursor<'_>,
+    at: usize,
+) -> Result<(), PmacError> {
+    if !c.eat_word("PLC") {
+        return Err(PmacError::new(
+            ERR_DATA,
+            at,
+            "only PLC buffers can be opened (OPEN PLC n)",
+        ));
+    }
+    let n = c.integer("a PLC number")? as usize;
+    if n >= PLC_COUNT {
+        return Err(PmacError::new(
+            ERR_NO_PROGRAM,
+            at,
+            format!("PLC {n} does not exist (0-{})", PLC_COUNT - 1),
+        ));
+    }
+    if let Some(open) = session.open_plc {
+        if open != n {
+            controller.plcs[open].open_by = None;
+            let _ = controller.plcs[open].program.compile(at);
+        }
+    }
+    match controller.plcs[n].open_by {
+        Some(other) if other != session.id => Err(PmacError::new(
+            ERR_IN_USE,
+            at,
+            format!("PLC {n} is open on another connection"),
+        )),
+        _ => {
+            controller.plcs[n].open_by = Some(session.id);
+            session.open_plc = Some(n);
+            Ok(())
+        }
+    }
+}
+
+/// `n`, `n,m,…` or `n..m` after ENABLE/DISABLE/LIST PLC.
+fn plc_list(c: &mut Cursor<'_>) -> Result<Vec<usize>, PmacError> {
+    if !c.eat_word("PLC") {
+        return Err(c.error("expected PLC"));
+    }
+    let mut list = Vec::new();
+    loop {
+        let at = c.offset();
+        let first = c.integer("a PLC number")? as usize;
+        let last = if c.eat(&Tok::DotDot) {
+            c.integer("the last PLC number")? as usize
+        } else {
+            first
+        };
+        if first > last || last >= PLC_COUNT {
+            return Err(PmacError::new(
+                ERR_DATA,
+                at,
+                format!("PLC {first}..{last} is not within 0-{}", PLC_COUNT - 1),
+            ));
+        }
+        list.extend(first..=last);
+        if !c.eat(&Tok::Comma) {
+            return Ok(list);
+        }
+    }
+}
+
+/// A variable list: `P1`, `P1..3`, `M101,8,100`.
+fn var_list(c: &mut Cursor<'_>) -> Result<Vec<VarRef>, PmacError> {
+    let at = c.offset();
+    let first = c.var_ref()?.ok_or_else(|| c.error("expected a variable"))?;
+    let (count, step) = if c.eat(&Tok::DotDot) {
+        let last = c.integer("the last variable number")?;
+        if last < u32::from(first.index) {
+            return Err(PmacError::new(ERR_DATA, at, "range ends before it starts"));
+        }
+        (last - u32::from(first.index) + 1, 1)
+    } else if c.eat(&Tok::Comma) {
+        let count = c.integer("a variable count")?;
+        let step = if c.eat(&Tok::Comma) {
+            c.integer("a variable step")?
+        } else {
+            1
+        };
+        (count, step)
+    } else {
+        (1, 1)
+    };
+    let last = u64::from(first.index) + u64::from(count.saturating_sub(1)) * u64::from(step);
+    if count == 0 || last >= VAR_COUNT as u64 {
+        return Err(PmacError::new(
+            ERR_DATA,
+            at,
+            format!(
+                "variable range of {count} from {first} leaves 0-{}",
+                VAR_COUNT - 1
+            ),
+        ));
+    }
+    Ok((0..count)
+        .map(|k| VarRef {
+            kind: first.kind,
+            index: first.index + (k * step) as u16,
+        })
+        .collect())
+}
+
+fn variable_command(
+    controller: &mut Controller,
+    session: &mut Session,
+    c: &mut Cursor<'_>,
+    reply: &mut Reply<'_>,
+) -> Result<(), PmacError> {
+    let at = c.offset();
+    let vars = var_list(c)?;
+    let kind = vars[0].kind;
+    if c.eat(&Tok::Eq) {
+        let expr_at = c.offset();
+        let expr = Expr::parse(c)?;
+        let mut view = SessionVars {
+            core: &mut controller.core,
+            i3: &mut session.i3,
+            i6: &mut session.i6,
+        };
+        let value = expr.eval(&view);
+        for var in vars {
+            if kind == VarKind::I && matches!(var.index, 3 | 6) && !(0.0..=3.0).contains(&value) {
+                return Err(PmacError::new(
+                    ERR_DATA,
+                    expr_at,
+                    format!("{var} must be 0-3, got {value}"),
+                ));
+            }
+            view.set(var, value);
+        }
+        return Ok(());
+    }
+    if c.eat(&Tok::Arrow) {
+        if kind != VarKind::M {
+            return Err(PmacError::new(
+                ERR_DATA,
+                at,
+                "only M-variables have definitions",
+            ));
+        }
+        if c.eat(&Tok::Star) {
+            for var in vars {
+                controller.core.mdefs[usize::from(var.index)] = None;
+            }
+            return Ok(());
+        }
+        let is_def = matches!(c.peek(), Some(Tok::Word(_))) && c.peek2() == Some(&Tok::Colon);
+        if !is_def {
+            for var in vars {
+                match controller.core.mdefs[usize::from(var.index)] {
+                    Some(def) => reply.line(&def.to_string()),
+                    None => reply.line("*"),
+                }
+            }
+            return Ok(());
+        }
+        let def_at = c.offset();
+        let def = definition(c)?;
+        let def = MDef::parse(&def).map_err(|e| PmacError::new(ERR_DATA, def_at, e.to_string()))?;
+        for var in vars {
+            controller.core.mdefs[usize::from(var.index)] = Some(def);
+        }
+        return Ok(());
+    }
+    for var in vars {
+        let value = SessionVars {
+            core: &mut controller.core,
+            i3: &mut session.i3,
+            i6: &mut session.i6,
+        }
+        .get(var);
+        let text = match var.kind {
+            VarKind::I if is_hex_ivar(usize::from(var.index)) => format::hex(value),
+            _ => format::number(value),
+        };
+        reply.line(&text);
+    }
+    Ok(())
+}
+
+/// Rebuild the text of a definition from its tokens: `X:$078201,0,24,S`.
+fn definition(c: &mut Cursor<'_>) -> Result<String, PmacError> {
+    let Some(Tok::Word(kind)) = c.next_tok() else {
+        return Err(c.error("expected a memory type"));
+    };
+    c.expect(&Tok::Colon, "':'")?;
+    let addr = c.integer("an address")?;
+    let mut text = format!("{kind}:${addr:X}");
+    while c.peek() == Some(&Tok::Comma) {
+        match c.peek2() {
+            Some(Tok::Num { value, int: true }) => {
+                text.push_str(&format!(",{}", *value as u64));
+            }
+            Some(Tok::Word(w)) if w.len() == 1 => {
+                text.push(',');
+                text.push_str(w);
+            }
+            _ => break,
+        }
+        c.next_tok();
+        c.next_tok();
+    }
+    Ok(text)
+}
+
+fn motor_command(
+    controller: &mut Controller,
+    session: &mut Session,
+    word: &str,
+    c: &mut Cursor<'_>,
+    reply: &mut Reply<'_>,
+    at: usize,
+) -> Result<(), PmacError> {
+    let n = session.motor;
+    let period_ms = controller.servo_period() * 1000.0;
+    let setup = controller.motor_setup(n);
+    let motor = &mut controller.motors[n - 1];
+    let mem = &mut controller.core.mem;
+    match word {
+        "P" => reply.line(&format::number(motor.position as f64)),
+        "V" => reply.line(&format::number(
+            (motor.velocity / period_ms * 1000.0).round() / 1000.0,
+        )),
+        "F" => reply.line(&format::number(motor.following_error())),
+        "K" => motor.kill(mem, n),
+        "J" => {
+            if !c.eat(&Tok::Slash) {
+                return Err(PmacError::new(
+                    ERR_DATA,
+                    at,
+                    "only J/ (close the loop) is implemented of the jog commands",
+                ));
+            }
+            if setup.active {
+                motor.close_loop(mem, n);
+            }
+        }
+        "O" => {
+            let pct = Expr::parse(c)?.eval(&controller.core);
+            let motor = &mut controller.motors[n - 1];
+            if setup.active {
+                motor.open_loop(&mut controller.core.mem, n, pct, setup.output_limit);
+            }
+        }
+        _ => {
+            return Err(PmacError::new(
+                ERR_DATA,
+                at,
+                format!("unrecognised motor command {word}"),
+            ))
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn setup() -> (Controller, Session) {
+        let mut c = Controller::new();
+        let mut s = Session::new(&mut c);
+        let r = execute(&mut c, &mut s, "i6=1 i3=2");
+        assert_eq!(r, "\u{6}");
+        (c, s)
+    }
+
+    fn run(c: &mut Controller, s: &mut Session, text: &str) -> String {
+        execute(c, s, text)
+    }
+
+    #[test]
+    fn handshake_and_identity() {
+        let mut c = Controller::new();
+        let mut s = Session::new(&mut c);
+        assert_eq!(run(&mut c, &mut s, "i6=1 i3=2 ver"), "1.947  \r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "VERSION CID"), "1.947  \r602413\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "cpu type"), "DSP56321\rTURBO2\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "I3 I6 I10"), "2\r1\r3713992\r\u{6}");
+        assert_eq!(
+            run(&mut c, &mut s, "I169,8,100"),
+            "20480\r".repeat(8) + "\u{6}"
+        );
+        assert_eq!(run(&mut c, &mut s, "I102 I824"), "$78202\r$800000\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, ""), "\u{6}");
+        assert_eq!(run(&mut c, &mut s, "\r\n"), "\u{6}");
+    }
+
+    #[test]
+    fn handshake_modes() {
+        let mut c = Controller::new();
+        let mut s = Session::new(&mut c);
+        // Power-on I3=1: LF acknowledges a line.
+        assert_eq!(run(&mut c, &mut s, "P1"), "0\r\n");
+        run(&mut c, &mut s, "I3=0");
+        assert_eq!(run(&mut c, &mut s, "P1"), "0\r");
+        run(&mut c, &mut s, "I3=3");
+        assert_eq!(run(&mut c, &mut s, "P1 P2"), "\n0\r\n0\r\u{6}");
+        run(&mut c, &mut s, "I3=2 I6=0");
+        assert_eq!(run(&mut c, &mut s, "FOO"), "\u{7}");
+        assert_eq!(run(&mut c, &mut s, "I3=7"), "\u{7}");
+    }
+
+    #[test]
+    fn reference_examples() {
+        let (mut c, mut s) = setup();
+        assert_eq!(run(&mut c, &mut s, "P1=25 P2=50 P3=75"), "\u{6}");
+        assert_eq!(run(&mut c, &mut s, "P1..3"), "25\r50\r75\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "P1,3"), "25\r50\r75\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "P1,2,2"), "25\r75\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "garbage"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "P1 P2 XYZ P3"), "25\r50\r\u{7}ERR003\r");
+    }
+
+    #[test]
+    fn assignments_evaluate_expressions() {
+        let (mut c, mut s) = setup();
+        run(&mut c, &mut s, "P1=2 P2=P1*(3+4)-1 Q5=-P2/2 P10..12=P1+0.5");
+        assert_eq!(
+            run(&mut c, &mut s, "P2 Q5 P10..12"),
+            "13\r-6.5\r2.5\r2.5\r2.5\r\u{6}"
+        );
+        assert_eq!(run(&mut c, &mut s, "P 1 = 3 P1"), "3\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "P1=1/3 P1"), "0.333333333333\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "P1="), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "P8192=1"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "P8190..8195"), "\u{7}ERR003\r");
+    }
+
+    #[test]
+    fn m_variables_through_definitions() {
+        let (mut c, mut s) = setup();
+        let r = run(
+            &mut c,
+            &mut s,
+            "M101->X:$078201,0,24,S M102->Y:$078202,8,16,S M121->X:$078200,17 M1000->DP:$060450 M1001->F:$060451",
+        );
+        assert_eq!(r, "\u{6}");
+        assert_eq!(
+            run(&mut c, &mut s, "M101-> M102-> M121-> M1000-> M1001-> M5->"),
+            "X:$078201,0,24,S\rY:$078202,8,16,S\rX:$078200,17,1\rDP:$060450\rF:$060451\r*\r\u{6}"
+        );
+        run(&mut c, &mut s, "M102=-1234 M1000=-99 M1001=0.25");
+        assert_eq!(c.core.mem.dac(1), -1234);
+        assert_eq!(
+            run(&mut c, &mut s, "M102 M1000 M1001"),
+            "-1234\r-99\r0.25\r\u{6}"
+        );
+        c.core.mem.set_encoder(1, -42);
+        c.core
+            .mem
+            .set_flags(1, crate::memory::flag::PLUS_LIMIT, true);
+        assert_eq!(run(&mut c, &mut s, "M101 M121"), "-42\r1\r\u{6}");
+        run(&mut c, &mut s, "M121=0 M101=7");
+        assert_eq!(
+            run(&mut c, &mut s, "M101 M121"),
+            "-42\r1\r\u{6}",
+            "inputs are read-only"
+        );
+        run(&mut c, &mut s, "M102->*");
+        assert_eq!(run(&mut c, &mut s, "M102"), "0\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "M1->Z:$1000"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "M1->X:$078200,20,8"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "P1->X:$1000"), "\u{7}ERR003\r");
+        // Eight channels' DACs in one ranged query.
+        for n in 1..=8 {
+            let text = format!(
+                "M{n}02->Y:${:06X},8,16,S",
+                crate::memory::channel_base(n) + 2
+            );
+            run(&mut c, &mut s, &text);
+        }
+        run(&mut c, &mut s, "M102..802=0 M502=77");
+        assert_eq!(
+            run(&mut c, &mut s, "M102,8,100"),
+            "0\r0\r0\r0\r77\r0\r0\r0\r\u{6}"
+        );
+        assert_eq!(c.core.mem.dac(5), 77);
+    }
+
+    #[test]
+    fn motor_commands() {
+        let (mut c, mut s) = setup();
+        assert_eq!(run(&mut c, &mut s, "#2?"), "842000000000\r\u{6}");
+        run(&mut c, &mut s, "#2O50");
+        assert_eq!(c.core.mem.dac(2), 10_240);
+        assert!(c.core.mem.amp_enable(2));
+        assert_eq!(run(&mut c, &mut s, "#2?"), "8C2000000000\r\u{6}");
+        c.core.mem.set_encoder(2, 300);
+        c.servo_cycle();
+        assert_eq!(run(&mut c, &mut s, "#2P #2F"), "300\r0\r\u{6}");
+        let v: f64 = run(&mut c, &mut s, "#2V")
+            .trim_end_matches(['\r', '\u{6}'])
+            .parse()
+            .unwrap();
+        assert!((v - 300.0 / 0.4427).abs() < 1.0, "{v}");
+        run(&mut c, &mut s, "#2J/");
+        assert_eq!(run(&mut c, &mut s, "#2?"), "882000000001\r\u{6}");
+        run(&mut c, &mut s, "#2K");
+        assert_eq!(c.core.mem.dac(2), 0);
+        assert!(!c.core.mem.amp_enable(2));
+        assert_eq!(run(&mut c, &mut s, "#9"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "#1J+"), "\u{7}ERR003\r");
+        // Addressed motor carries over; several motors on one line.
+        run(&mut c, &mut s, "#3 O10 #4O-10");
+        assert_eq!(c.core.mem.dac(3), 2048);
+        assert_eq!(c.core.mem.dac(4), -2048);
+        assert_eq!(run(&mut c, &mut s, "???"), "000000000000\r\u{6}");
+    }
+
+    #[test]
+    fn i3_i6_are_per_session() {
+        let mut c = Controller::new();
+        let mut a = Session::new(&mut c);
+        let mut b = Session::new(&mut c);
+        run(&mut c, &mut a, "I3=2 I6=1");
+        assert_eq!(run(&mut c, &mut a, "I3"), "2\r\u{6}");
+        assert_eq!(run(&mut c, &mut b, "I3"), "1\r\n");
+        assert_eq!(run(&mut c, &mut b, "XX"), "\u{7}ERR003\r");
+    }
+
+    #[test]
+    fn save_and_reset() {
+        let (mut c, mut s) = setup();
+        run(&mut c, &mut s, "P7=7");
+        assert_eq!(run(&mut c, &mut s, "SAVE"), "\0");
+        run(&mut c, &mut s, "P7=8 #1O20");
+        assert_eq!(
+            run(&mut c, &mut s, "$$$"),
+            "\n",
+            "reset falls back to the saved I3=1"
+        );
+        run(&mut c, &mut s, "I3=2");
+        assert_eq!(run(&mut c, &mut s, "P7"), "7\r\u{6}");
+        assert_eq!(c.core.mem.dac(1), 0);
+    }
+
+    #[test]
+    fn illegal_characters_are_err004() {
+        let (mut c, mut s) = setup();
+        assert_eq!(run(&mut c, &mut s, "P1 é"), "0\r\u{7}ERR004\r");
+        assert_eq!(run(&mut c, &mut s, "\u{1}"), "\u{7}ERR004\r");
+        assert_eq!(run(&mut c, &mut s, "@"), "\u{7}ERR003\r");
+    }
+
+    #[test]
+    fn plc_download_and_run() {
+        let (mut c, mut s) = setup();
+        let download = "OPEN PLC 0 CLEAR\r\
+            IF (P1 > 0)\r\
+              P2 = P2 + 1\r\
+            ELSE\r\
+              P3 = P3 + 1\r\
+            ENDIF\r\
+            CLOSE\r";
+        assert_eq!(run(&mut c, &mut s, download), "\u{6}".repeat(7));
+        assert_eq!(
+            run(&mut c, &mut s, "LIST PLC 0"),
+            "IF (P1>0)\rP2=(P2+1)\rELSE\rP3=(P3+1)\rENDIF\r\u{6}"
+        );
+        run(&mut c, &mut s, "SIM STEP 3");
+        assert_eq!(
+            run(&mut c, &mut s, "P2 P3"),
+            "0\r0\r\u{6}",
+            "not enabled yet"
+        );
+        run(&mut c, &mut s, "ENABLE PLC 0 SIM STEP 3 P1=1 SIM STEP 2");
+        // SIM takes the rest of the line: P1=1 is part of the SIM text.
+        assert_eq!(run(&mut c, &mut s, "P1"), "0\r\u{6}");
+        run(&mut c, &mut s, "P1=1");
+        run(&mut c, &mut s, "SIM STEP 2");
+        assert_eq!(run(&mut c, &mut s, "P2 P3"), "2\r3\r\u{6}");
+        run(&mut c, &mut s, "DISABLE PLC 0");
+        run(&mut c, &mut s, "SIM STEP 2");
+        assert_eq!(run(&mut c, &mut s, "P2"), "2\r\u{6}");
+    }
+
+    #[test]
+    fn background_plcs_need_i5_bit_1() {
+        let (mut c, mut s) = setup();
+        run(
+            &mut c,
+            &mut s,
+            "OPEN PLC 1 CLEAR P5=P5+1 CLOSE ENABLE PLC 1",
+        );
+        run(&mut c, &mut s, "SIM STEP 4");
+        assert_eq!(
+            run(&mut c, &mut s, "P5"),
+            "0\r\u{6}",
+            "I5=1 runs PLC 0 only"
+        );
+        run(&mut c, &mut s, "I5=3 SIM STEP 4");
+        assert_eq!(run(&mut c, &mut s, "P5"), "4\r\u{6}");
+    }
+
+    #[test]
+    fn plc_errors() {
+        let (mut c, mut s) = setup();
+        assert_eq!(run(&mut c, &mut s, "ENDIF"), "\u{7}ERR005\r");
+        assert_eq!(run(&mut c, &mut s, "CLEAR"), "\u{7}ERR005\r");
+        assert_eq!(run(&mut c, &mut s, "OPEN PLC 40"), "\u{7}ERR015\r");
+        assert_eq!(run(&mut c, &mut s, "OPEN PROG 1"), "\u{7}ERR003\r");
+        assert_eq!(
+            run(&mut c, &mut s, "OPEN PLC 2 CLEAR IF (P1=1) P2=1 CLOSE"),
+            "\u{7}ERR009\r"
+        );
+        assert_eq!(run(&mut c, &mut s, "ENABLE PLC 2"), "\u{7}ERR016\r");
+        assert_eq!(
+            run(&mut c, &mut s, "OPEN PLC 2 CLEAR IF (P1 1)"),
+            "\u{7}ERR003\r"
+        );
+        assert_eq!(run(&mut c, &mut s, "CLOSE"), "\u{6}");
+        // A buffer open on one connection is in use for another.
+        let mut other = Session::new(&mut c);
+        run(&mut c, &mut other, "I3=2");
+        run(&mut c, &mut s, "OPEN PLC 3");
+        assert_eq!(run(&mut c, &mut other, "OPEN PLC 3"), "\u{7}ERR007\r");
+        c.end_session(s.id);
+        assert_eq!(run(&mut c, &mut other, "OPEN PLC 3 CLOSE"), "\u{6}");
+    }
+
+    #[test]
+    fn online_commands_work_inside_an_open_buffer() {
+        let (mut c, mut s) = setup();
+        let r = run(
+            &mut c,
+            &mut s,
+            "OPEN PLC 4 CLEAR M7->Y:$060450,0,16,S P9=1 VER CLOSE",
+        );
+        assert_eq!(r, "1.947  \r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "M7-> P9"), "Y:$060450,0,16,S\r0\r\u{6}");
+        assert_eq!(run(&mut c, &mut s, "LIST PLC 4"), "P9=1\r\u{6}");
+    }
+
+    /// The host-heartbeat watchdog a host-side servo downloads: if the host's
+    /// heartbeat counter in DPRAM stops changing for 50 servo cycles, zero all
+    /// eight DACs and disable the amplifiers.
+    #[test]
+    fn heartbeat_watchdog_plc_zeroes_dacs_when_the_host_goes_silent() {
+        let (mut c, mut s) = setup();
+        let mut defs = String::from("M1000->DP:$060450 ");
+        for n in 1..=8 {
+            let base = crate::memory::channel_base(n);
+            defs.push_str(&format!(
+                "M{n}02->Y:${:06X},8,16,S M{n}14->X:${:06X},14 I{n}00=0 ",
+                base + 2,
+                base + 5
+            ));
+        }
+        assert_eq!(run(&mut c, &mut s, &defs), "\u{6}");
+        let plc = "OPEN PLC 0 CLEAR\r\
+            IF (M1000 = P1001)\r\
+              P1002 = P1002 + 1\r\
+            ELSE\r\
+              P1002 = 0\r\
+              P1001 = M1000\r\
+            ENDIF\r\
+            IF (P1002 > 50)\r\
+              M102=0 M202=0 M302=0 M402=0 M502=0 M602=0 M702=0 M802=0\r\
+              M114=0 M214=0 M314=0 M414=0 M514=0 M614=0 M714=0 M814=0\r\
+              P1002 = 51\r\
+            ENDIF\r\
+            CLOSE\r\
+            ENABLE PLC 0\r";
+        assert!(!run(&mut c, &mut s, plc).contains('\u{7}'));
+        run(&mut c, &mut s, "M114=1 M814=1 M102=1000 M802=-2000");
+        // The host keeps beating (every 40 cycles): the outputs stay.
+        for beat in 1..=20u32 {
+            c.core
+                .mem
+                .write_dpram_bytes(4 * 0x450, &beat.to_le_bytes())
+                .unwrap();
+            run(&mut c, &mut s, "SIM STEP 40");
+        }
+        assert_eq!(c.core.mem.dac(1), 1000);
+        assert_eq!(c.core.mem.dac(8), -2000);
+        assert!(c.core.mem.amp_enable(8));
+        // The last beat was seen 39 cycles ago; silence for 50 cycles after
+        // that is not yet a timeout, the 51st is.
+        run(&mut c, &mut s, "SIM STEP 11");
+        assert_eq!(run(&mut c, &mut s, "P1002 M102"), "50\r1000\r\u{6}");
+        run(&mut c, &mut s, "SIM STEP 1");
+        for n in 1..=8 {
+            assert_eq!(c.core.mem.dac(n), 0, "DAC {n}");
+            assert!(!c.core.mem.amp_enable(n), "amp {n}");
+        }
+        // A host writing again does not bring the outputs back by itself.
+        c.core
+            .mem
+            .write_dpram_bytes(4 * 0x450, &99u32.to_le_bytes())
+            .unwrap();
+        run(&mut c, &mut s, "SIM STEP 5");
+        assert_eq!(c.core.mem.dac(1), 0);
+    }
+}

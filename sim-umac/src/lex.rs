@@ -1,0 +1,291 @@
+//! Tokens of the Turbo PMAC command and PLC language. Case-insensitive,
+//! whitespace between tokens ignored, `;` starts a comment to the end of the line.
+
+/// One token with its byte offset in the line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Token {
+    /// What it is.
+    pub kind: Tok,
+    /// Byte offset of its first character in the line.
+    pub offset: usize,
+}
+
+/// Token kinds.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Tok {
+    /// A number: decimal, with optional fraction, or `$` hex. `int` is true
+    /// when written without a fraction.
+    Num {
+        /// Its value.
+        value: f64,
+        /// Written as an integer.
+        int: bool,
+    },
+    /// A run of letters, upper-cased.
+    Word(String),
+    /// `#`
+    Hash,
+    /// `=`
+    Eq,
+    /// `!=`
+    Ne,
+    /// `<`
+    Lt,
+    /// `>`
+    Gt,
+    /// `<=` or `!>`
+    Le,
+    /// `>=` or `!<`
+    Ge,
+    /// `+`
+    Plus,
+    /// `-`
+    Minus,
+    /// `*`
+    Star,
+    /// `/`
+    Slash,
+    /// `%`
+    Percent,
+    /// `(`
+    LParen,
+    /// `)`
+    RParen,
+    /// `,`
+    Comma,
+    /// `..`
+    DotDot,
+    /// `->`
+    Arrow,
+    /// `:`
+    Colon,
+    /// A run of `?` (1, 2 or 3 of them).
+    Question(usize),
+    /// `$$$`
+    Reset,
+    /// Any other character (the lexer never fails; the parser refuses it).
+    Other(char),
+}
+
+/// Split `line` into tokens.
+pub fn tokenize(line: &str) -> Vec<Token> {
+    let bytes = line.as_bytes();
+    let mut out = Vec::new();
+    let mut i = 0;
+    let peek = |j: usize| bytes.get(j).copied().unwrap_or(0);
+    while i < bytes.len() {
+        let c = bytes[i];
+        let start = i;
+        if c.is_ascii_whitespace() {
+            i += 1;
+            continue;
+        }
+        if c == b';' {
+            break;
+        }
+        let kind = if c.is_ascii_alphabetic() {
+            while i < bytes.len() && bytes[i].is_ascii_alphabetic() {
+                i += 1;
+            }
+            Tok::Word(line[start..i].to_ascii_uppercase())
+        } else if c.is_ascii_digit() || (c == b'.' && peek(i + 1).is_ascii_digit()) {
+            while i < bytes.len() && bytes[i].is_ascii_digit() {
+                i += 1;
+            }
+            let mut int = true;
+            if peek(i) == b'.' && peek(i + 1) != b'.' {
+                int = false;
+                i += 1;
+                while i < bytes.len() && bytes[i].is_ascii_digit() {
+                    i += 1;
+                }
+            }
+            let value = line[start..i].parse().unwrap_or(0.0);
+            Tok::Num { value, int }
+        } else if c == b'$' {
+            if peek(i + 1) == b'$' && peek(i + 2) == b'$' {
+                i += 3;
+                Tok::Reset
+            } else {
+                i += 1;
+                let digits = i;
+                while i < bytes.len() && bytes[i].is_ascii_hexdigit() {
+                    i += 1;
+                }
+                match u64::from_str_radix(&line[digits..i], 16) {
+                    Ok(v) if i > digits => Tok::Num {
+                        value: v as f64,
+                        int: true,
+                    },
+                    _ => Tok::Other('$'),
+                }
+            }
+        } else if c == b'?' {
+            while i < bytes.len() && bytes[i] == b'?' {
+                i += 1;
+            }
+            Tok::Question(i - start)
+        } else if !c.is_ascii() {
+            // Report the whole (possibly multi-byte) character.
+            let ch = line[start..].chars().next().unwrap_or('\u{FFFD}');
+            i += ch.len_utf8();
+            Tok::Other(ch)
+        } else {
+            let two = [c, peek(i + 1)];
+            let (kind, len) = match &two {
+                b"!=" => (Tok::Ne, 2),
+                b"<=" | b"!>" => (Tok::Le, 2),
+                b">=" | b"!<" => (Tok::Ge, 2),
+                b".." => (Tok::DotDot, 2),
+                b"->" => (Tok::Arrow, 2),
+                _ => (
+                    match c {
+                        b'#' => Tok::Hash,
+                        b'=' => Tok::Eq,
+                        b'<' => Tok::Lt,
+                        b'>' => Tok::Gt,
+                        b'+' => Tok::Plus,
+                        b'-' => Tok::Minus,
+                        b'*' => Tok::Star,
+                        b'/' => Tok::Slash,
+                        b'%' => Tok::Percent,
+                        b'(' => Tok::LParen,
+                        b')' => Tok::RParen,
+                        b',' => Tok::Comma,
+                        b':' => Tok::Colon,
+                        other => Tok::Other(char::from(other)),
+                    },
+                    1,
+                ),
+            };
+            i += len;
+            kind
+        };
+        out.push(Token {
+            kind,
+            offset: start,
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kinds(line: &str) -> Vec<Tok> {
+        tokenize(line).into_iter().map(|t| t.kind).collect()
+    }
+
+    fn int(v: f64) -> Tok {
+        Tok::Num {
+            value: v,
+            int: true,
+        }
+    }
+
+    #[test]
+    fn handshake_line() {
+        assert_eq!(
+            kinds("i6=1 i3=2 ver"),
+            vec![
+                Tok::Word("I".into()),
+                int(6.0),
+                Tok::Eq,
+                int(1.0),
+                Tok::Word("I".into()),
+                int(3.0),
+                Tok::Eq,
+                int(2.0),
+                Tok::Word("VER".into()),
+            ]
+        );
+    }
+
+    #[test]
+    fn ranges_definitions_and_motor_commands() {
+        assert_eq!(
+            kinds("P1..3"),
+            vec![Tok::Word("P".into()), int(1.0), Tok::DotDot, int(3.0)]
+        );
+        assert_eq!(
+            kinds("M101->X:$078201,0,24,S"),
+            vec![
+                Tok::Word("M".into()),
+                int(101.0),
+                Tok::Arrow,
+                Tok::Word("X".into()),
+                Tok::Colon,
+                int(f64::from(0x078201)),
+                Tok::Comma,
+                int(0.0),
+                Tok::Comma,
+                int(24.0),
+                Tok::Comma,
+                Tok::Word("S".into()),
+            ]
+        );
+        assert_eq!(
+            kinds("#1j/#2O-12.5"),
+            vec![
+                Tok::Hash,
+                int(1.0),
+                Tok::Word("J".into()),
+                Tok::Slash,
+                Tok::Hash,
+                int(2.0),
+                Tok::Word("O".into()),
+                Tok::Minus,
+                Tok::Num {
+                    value: 12.5,
+                    int: false
+                },
+            ]
+        );
+        assert_eq!(
+            kinds("??? #1? $$$"),
+            vec![
+                Tok::Question(3),
+                Tok::Hash,
+                int(1.0),
+                Tok::Question(1),
+                Tok::Reset
+            ]
+        );
+    }
+
+    #[test]
+    fn comparisons_comments_and_odd_characters() {
+        assert_eq!(
+            kinds("!= <= !> >= !< < > = ; ignored"),
+            vec![
+                Tok::Ne,
+                Tok::Le,
+                Tok::Le,
+                Tok::Ge,
+                Tok::Ge,
+                Tok::Lt,
+                Tok::Gt,
+                Tok::Eq
+            ]
+        );
+        assert_eq!(kinds("@ é"), vec![Tok::Other('@'), Tok::Other('é')]);
+        assert_eq!(kinds("$"), vec![Tok::Other('$')]);
+        assert_eq!(
+            kinds(".5 2."),
+            vec![
+                Tok::Num {
+                    value: 0.5,
+                    int: false
+                },
+                Tok::Num {
+                    value: 2.0,
+                    int: false
+                }
+            ]
+        );
+        let toks = tokenize("  P10 = 3");
+        assert_eq!(toks[0].offset, 2);
+        assert_eq!(toks[3].offset, 8);
+    }
+}

@@ -1,0 +1,285 @@
+//! The simulated Turbo PMAC controller without its plant: memory, variables,
+//! M-variable definitions, motors and PLCs, one servo cycle at a time, and
+//! `SAVE` / `$$$`.
+
+use crate::memory::{Memory, Space, CHANNELS};
+use crate::motor::{Motor, MotorSetup};
+use crate::mvar::MDef;
+use crate::plc::{Plc, Program, PLC_COUNT};
+use crate::vars::{default_ivars, VarKind, VarRef, VarStore, VAR_COUNT};
+
+/// Motor status word 1 of motor 1 (X memory); motor n adds $80·(n−1).
+pub const STATUS_WORD1: u32 = 0xB0;
+/// Motor status word 2 of motor 1 (Y memory).
+pub const STATUS_WORD2: u32 = 0xC0;
+/// Address of the global status words (X and Y).
+pub const GLOBAL_STATUS: u32 = 0x06;
+
+/// Memory and variables: what expressions and PLCs read and write.
+#[derive(Debug, Clone)]
+pub struct Core {
+    /// All of memory.
+    pub mem: Memory,
+    /// I-variables.
+    pub ivars: Vec<f64>,
+    /// P-variables.
+    pub pvars: Vec<f64>,
+    /// Q-variables.
+    pub qvars: Vec<f64>,
+    /// M-variable definitions.
+    pub mdefs: Vec<Option<MDef>>,
+}
+
+impl Core {
+    fn new() -> Self {
+        Self {
+            mem: Memory::new(),
+            ivars: default_ivars(),
+            pvars: vec![0.0; VAR_COUNT],
+            qvars: vec![0.0; VAR_COUNT],
+            mdefs: vec![None; VAR_COUNT],
+        }
+    }
+}
+
+impl VarStore for Core {
+    fn get(&self, var: VarRef) -> f64 {
+        let n = usize::from(var.index);
+        match var.kind {
+            VarKind::I => self.ivars[n],
+            VarKind::P => self.pvars[n],
+            VarKind::Q => self.qvars[n],
+            VarKind::M => self.mdefs[n].map_or(0.0, |d| d.read(&self.mem)),
+        }
+    }
+
+    fn set(&mut self, var: VarRef, value: f64) {
+        let n = usize::from(var.index);
+        match var.kind {
+            VarKind::I => self.ivars[n] = value,
+            VarKind::P => self.pvars[n] = value,
+            VarKind::Q => self.qvars[n] = value,
+            VarKind::M => {
+                if let Some(def) = self.mdefs[n] {
+                    def.write(&mut self.mem, value);
+                }
+            }
+        }
+    }
+}
+
+/// What `SAVE` keeps and `$$$` restores.
+#[derive(Debug, Clone)]
+struct Saved {
+    ivars: Vec<f64>,
+    pvars: Vec<f64>,
+    qvars: Vec<f64>,
+    mdefs: Vec<Option<MDef>>,
+    programs: Vec<Program>,
+}
+
+/// The controller: everything but the plant.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    /// Memory and variables.
+    pub core: Core,
+    /// Motors 1–8.
+    pub motors: [Motor; CHANNELS],
+    /// PLC 0–31.
+    pub plcs: Vec<Plc>,
+    saved: Saved,
+    epoch: u64,
+    next_session: u64,
+    cycles: u64,
+}
+
+impl Default for Controller {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Controller {
+    /// A controller in its factory-default, just-powered-on state.
+    pub fn new() -> Self {
+        let core = Core::new();
+        let saved = Saved {
+            ivars: core.ivars.clone(),
+            pvars: core.pvars.clone(),
+            qvars: core.qvars.clone(),
+            mdefs: core.mdefs.clone(),
+            programs: vec![Program::default(); PLC_COUNT],
+        };
+        Self {
+            core,
+            motors: [Motor::default(); CHANNELS],
+            plcs: vec![Plc::default(); PLC_COUNT],
+            saved,
+            epoch: 0,
+            next_session: 1,
+            cycles: 0,
+        }
+    }
+
+    /// The servo period in seconds from I10 (8 388 608 / I10 kHz).
+    pub fn servo_period(&self) -> f64 {
+        let i10 = self.core.ivars[10];
+        if i10 > 0.0 {
+            i10 / 8_388_608.0 / 1000.0
+        } else {
+            crate::vars::DEFAULT_I10 / 8_388_608.0 / 1000.0
+        }
+    }
+
+    /// Servo cycles run since power-on.
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
+    /// Reset count: sessions compare it to notice a `$$$`.
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
+    /// A fresh session id.
+    pub fn new_session_id(&mut self) -> u64 {
+        let id = self.next_session;
+        self.next_session += 1;
+        id
+    }
+
+    /// Forget a session: close any buffer it held open.
+    pub fn end_session(&mut self, id: u64) {
+        for plc in &mut self.plcs {
+            if plc.open_by == Some(id) {
+                plc.open_by = None;
+                let _ = plc.program.compile(0);
+            }
+        }
+    }
+
+    /// Motor `n`'s (1-based) setup from its I-variables.
+    pub fn motor_setup(&self, n: usize) -> MotorSetup {
+        MotorSetup::from_ivars(&self.core.ivars, n)
+    }
+
+    /// The saved I3 and I6 (what a session falls back to after `$$$`).
+    pub fn saved_handshake(&self) -> (f64, f64) {
+        (self.saved.ivars[3], self.saved.ivars[6])
+    }
+
+    /// One servo cycle: motors, then PLC 0 (I5 bit 0), then the background
+    /// PLCs 1–31 (I5 bit 1; one scan per servo cycle here), then the status
+    /// words in memory.
+    pub fn servo_cycle(&mut self) {
+        for n in 1..=CHANNELS {
+            let setup = self.motor_setup(n);
+            self.motors[n - 1].servo(&mut self.core.mem, n, &setup);
+        }
+        let i5 = self.core.ivars[5] as i64;
+        for (n, plc) in self.plcs.iter().enumerate() {
+            let allowed = if n == 0 { i5 & 1 != 0 } else { i5 & 2 != 0 };
+            if allowed && plc.runs() {
+                plc.program.scan(&mut self.core);
+            }
+        }
+        self.update_status_words();
+        self.cycles += 1;
+    }
+
+    /// Write the motors' status words to X:$B0/Y:$C0 + $80·(n−1).
+    pub fn update_status_words(&mut self) {
+        for n in 1..=CHANNELS {
+            let setup = self.motor_setup(n);
+            let (w1, w2) = self.motors[n - 1].status_words(&self.core.mem, n, &setup);
+            let offset = 0x80 * (n as u32 - 1);
+            self.core.mem.write(Space::X, STATUS_WORD1 + offset, w1);
+            self.core.mem.write(Space::Y, STATUS_WORD2 + offset, w2);
+        }
+    }
+
+    /// Motor `n`'s status words.
+    pub fn motor_status(&self, n: usize) -> (u32, u32) {
+        self.motors[n - 1].status_words(&self.core.mem, n, &self.motor_setup(n))
+    }
+
+    /// The global status words (X and Y at $000006).
+    pub fn global_status(&self) -> (u32, u32) {
+        (
+            self.core.mem.read(Space::X, GLOBAL_STATUS),
+            self.core.mem.read(Space::Y, GLOBAL_STATUS),
+        )
+    }
+
+    /// `SAVE`: keep variables, definitions and PLC programs.
+    pub fn save(&mut self) {
+        self.saved = Saved {
+            ivars: self.core.ivars.clone(),
+            pvars: self.core.pvars.clone(),
+            qvars: self.core.qvars.clone(),
+            mdefs: self.core.mdefs.clone(),
+            programs: self.plcs.iter().map(|p| p.program.clone()).collect(),
+        };
+    }
+
+    /// `$$$`: restore what was saved, kill every motor, close every buffer,
+    /// and enable every PLC that holds a program (I5 decides which run).
+    pub fn reset(&mut self) {
+        self.core.ivars.clone_from(&self.saved.ivars);
+        self.core.pvars.clone_from(&self.saved.pvars);
+        self.core.qvars.clone_from(&self.saved.qvars);
+        self.core.mdefs.clone_from(&self.saved.mdefs);
+        for (plc, program) in self.plcs.iter_mut().zip(&self.saved.programs) {
+            plc.program = program.clone();
+            plc.open_by = None;
+            plc.enabled = !plc.program.is_empty() && plc.program.is_valid();
+        }
+        for n in 1..=CHANNELS {
+            let counter = self.core.mem.encoder(n);
+            self.motors[n - 1].reset(counter);
+            self.motors[n - 1].kill(&mut self.core.mem, n);
+        }
+        self.update_status_words();
+        self.epoch += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_servo_period_is_442_7_us() {
+        let c = Controller::new();
+        assert!((c.servo_period() - 442.7e-6).abs() < 0.05e-6);
+        assert!((1.0 / c.servo_period() - 2258.7).abs() < 0.1);
+    }
+
+    #[test]
+    fn status_words_land_in_memory() {
+        let mut c = Controller::new();
+        c.servo_cycle();
+        let w1 = c.core.mem.read(Space::X, STATUS_WORD1 + 0x80 * 2);
+        assert_ne!(w1 & (1 << 23), 0, "motor 3 activated by default");
+        assert_ne!(w1 & (1 << 18), 0, "killed counts as open loop");
+        assert_eq!(c.cycles(), 1);
+    }
+
+    #[test]
+    fn reset_restores_saved_values_and_kills_motors() {
+        let mut c = Controller::new();
+        let p1 = VarRef {
+            kind: VarKind::P,
+            index: 1,
+        };
+        c.core.set(p1, 5.0);
+        c.save();
+        c.core.set(p1, 9.0);
+        c.motors[0].open_loop(&mut c.core.mem, 1, 10.0, 20480.0);
+        c.reset();
+        assert_eq!(c.core.get(p1), 5.0);
+        assert_eq!(c.core.mem.dac(1), 0);
+        assert!(!c.core.mem.amp_enable(1));
+        assert_eq!(c.epoch(), 1);
+    }
+}
