@@ -37,6 +37,8 @@ pub struct Session {
     pub motor: usize,
     /// The PLC buffer this session holds open.
     pub open_plc: Option<usize>,
+    /// The last payload held a `SIM` command (link faults spare its reply).
+    pub sim_in_line: bool,
     epoch: u64,
 }
 
@@ -50,6 +52,7 @@ impl Session {
             i6: controller.core.ivars[6] as u8,
             motor: 1,
             open_plc: None,
+            sim_in_line: false,
             epoch: controller.epoch(),
         }
     }
@@ -60,9 +63,9 @@ impl Session {
 pub trait Target {
     /// The controller.
     fn controller(&mut self) -> &mut Controller;
-    /// Handle `SIM <rest>`; `rest` is the text after `SIM` up to the line end.
-    /// Reply lines go through `reply`.
-    fn sim_command(&mut self, rest: &str, reply: &mut Reply<'_>) -> Result<(), PmacError>;
+    /// Handle one `SIM …` command; the cursor stands after `SIM` and must be
+    /// left after the command's last token. Reply lines go through `reply`.
+    fn sim_command(&mut self, c: &mut Cursor<'_>, reply: &mut Reply<'_>) -> Result<(), PmacError>;
 }
 
 impl Target for Controller {
@@ -71,9 +74,7 @@ impl Target for Controller {
     }
 
     /// A bare controller knows `SIM STEP n` (run n servo cycles) and `SIM CYCLES`.
-    fn sim_command(&mut self, rest: &str, reply: &mut Reply<'_>) -> Result<(), PmacError> {
-        let toks = tokenize(rest);
-        let mut c = Cursor::new(&toks, rest.len());
+    fn sim_command(&mut self, c: &mut Cursor<'_>, reply: &mut Reply<'_>) -> Result<(), PmacError> {
         if c.eat_word("STEP") {
             let n = c.integer("a cycle count")?;
             for _ in 0..n {
@@ -143,6 +144,7 @@ enum LineEnd {
 pub fn execute(target: &mut impl Target, session: &mut Session, text: &str) -> String {
     let mut out = String::new();
     let mut any = false;
+    session.sim_in_line = false;
     for line in text.split(['\r', '\n', '\0']) {
         if line.trim().is_empty() {
             continue;
@@ -166,6 +168,26 @@ fn acknowledge(session: &Session, out: &mut String) {
 
 /// Run one line, appending its reply (and its ACK or error) to `out`.
 pub fn execute_line(target: &mut impl Target, session: &mut Session, line: &str, out: &mut String) {
+    match execute_line_checked(target, session, line) {
+        Ok(text) => out.push_str(&text),
+        Err((text, e)) => {
+            tracing::debug!(line, error = %e, "command refused");
+            out.push_str(&text);
+            out.push('\u{7}');
+            if session.i6 & 1 == 1 {
+                out.push_str(&format!("ERR{:03}\r", e.code));
+            }
+        }
+    }
+}
+
+/// Run one line: its reply text with its ACK, or the text before the error
+/// and the error (for WRITEBUFFER, which reports errors in its status).
+pub fn execute_line_checked(
+    target: &mut impl Target,
+    session: &mut Session,
+    line: &str,
+) -> Result<String, (String, PmacError)> {
     let controller = target.controller();
     if session.epoch != controller.epoch() {
         let (i3, i6) = controller.saved_handshake();
@@ -174,16 +196,14 @@ pub fn execute_line(target: &mut impl Target, session: &mut Session, line: &str,
         session.open_plc = None;
         session.epoch = controller.epoch();
     }
-    match run_line(target, session, line, out) {
-        Ok(LineEnd::Ack) => acknowledge(session, out),
-        Ok(LineEnd::NoAck) => {}
-        Err(e) => {
-            tracing::debug!(line, error = %e, "command refused");
-            out.push('\u{7}');
-            if session.i6 & 1 == 1 {
-                out.push_str(&format!("ERR{:03}\r", e.code));
-            }
+    let mut out = String::new();
+    match run_line(target, session, line, &mut out) {
+        Ok(LineEnd::Ack) => {
+            acknowledge(session, &mut out);
+            Ok(out)
         }
+        Ok(LineEnd::NoAck) => Ok(out),
+        Err(e) => Err((out, e)),
     }
 }
 
@@ -286,9 +306,8 @@ fn run_line(
                         }
                     }
                     "SIM" => {
-                        let rest_at = c.rest_offset();
-                        c.skip_rest();
-                        target.sim_command(&line[rest_at.min(line.len())..], &mut reply)?;
+                        session.sim_in_line = true;
+                        target.sim_command(&mut c, &mut reply)?;
                     }
                     "IF" | "ELSE" | "ENDIF" | "ENDI" => {
                         return Err(PmacError::new(
@@ -839,12 +858,16 @@ mod tests {
             "0\r0\r\u{6}",
             "not enabled yet"
         );
-        run(&mut c, &mut s, "ENABLE PLC 0 SIM STEP 3 P1=1 SIM STEP 2");
-        // SIM takes the rest of the line: P1=1 is part of the SIM text.
-        assert_eq!(run(&mut c, &mut s, "P1"), "0\r\u{6}");
-        run(&mut c, &mut s, "P1=1");
-        run(&mut c, &mut s, "SIM STEP 2");
-        assert_eq!(run(&mut c, &mut s, "P2 P3"), "2\r3\r\u{6}");
+        assert_eq!(
+            run(
+                &mut c,
+                &mut s,
+                "ENABLE PLC 0 SIM STEP 3 P1=1 SIM STEP 2 P2 P3 SIM CYCLES"
+            ),
+            "2\r3\r8\r\u{6}"
+        );
+        assert_eq!(run(&mut c, &mut s, "SIM STEP"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "SIM BOGUS"), "\u{7}ERR003\r");
         run(&mut c, &mut s, "DISABLE PLC 0");
         run(&mut c, &mut s, "SIM STEP 2");
         assert_eq!(run(&mut c, &mut s, "P2"), "2\r\u{6}");

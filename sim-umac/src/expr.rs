@@ -96,16 +96,6 @@ impl<'a> Cursor<'a> {
         PmacError::new(ERR_DATA, self.offset(), reason)
     }
 
-    /// Remaining tokens (for commands that take the rest of the line).
-    pub fn rest_offset(&self) -> usize {
-        self.offset()
-    }
-
-    /// Move to the end of the line.
-    pub fn skip_rest(&mut self) {
-        self.pos = self.toks.len();
-    }
-
     /// A non-negative integer literal.
     pub fn integer(&mut self, what: &str) -> Result<u32, PmacError> {
         match self.peek() {

@@ -6,10 +6,13 @@
 //! [`command::execute`] runs one command payload for a [`command::Session`].
 
 pub mod command;
+pub mod config;
 pub mod error;
 pub mod expr;
+pub mod faults;
 pub mod format;
 pub mod lex;
+pub mod machine;
 pub mod memory;
 pub mod motor;
 pub mod mvar;

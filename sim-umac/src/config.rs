@@ -1,0 +1,478 @@
+//! The simulator's configuration (`config/sim-umac.toml`): server address,
+//! timing, which mechanism parameters to simulate and how, the axes' switch
+//! positions, and faults active from the start. Unknown keys are refused;
+//! every error names the file and the key.
+
+use hcm_model::{HcmConfig, AXES};
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// The shipped configuration, embedded at build time.
+pub const SHIPPED_SIM_TOML: &str = include_str!("../../config/sim-umac.toml");
+
+/// A configuration could not be read or is invalid.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {message}")]
+    Read {
+        /// The file.
+        file: String,
+        /// Why.
+        message: String,
+    },
+    /// A key is unknown, missing, of the wrong type or out of range.
+    #[error("{file}: key `{key}`: {message}")]
+    Key {
+        /// The file.
+        file: String,
+        /// Dotted key path.
+        key: String,
+        /// What is wrong and what is accepted.
+        message: String,
+    },
+    /// The mechanism parameter file is invalid.
+    #[error(transparent)]
+    Model(#[from] hcm_model::ConfigError),
+}
+
+/// How simulated time advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TimingMode {
+    /// The servo clock runs against wall time on its own thread.
+    Realtime,
+    /// Time advances only on `SIM STEP n`.
+    Lockstep,
+}
+
+impl std::str::FromStr for TimingMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "realtime" => Ok(Self::Realtime),
+            "lockstep" => Ok(Self::Lockstep),
+            other => Err(format!(
+                "unknown timing mode {other:?} (expected realtime or lockstep)"
+            )),
+        }
+    }
+}
+
+/// `[server]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServerConfig {
+    /// Address to listen on.
+    #[serde(default = "default_listen")]
+    pub listen: SocketAddr,
+    /// What IPADDRESS reports.
+    #[serde(default = "default_ip")]
+    pub ip_address: [u8; 4],
+    /// Most connections served at once.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+}
+
+fn default_listen() -> SocketAddr {
+    SocketAddr::from(([127, 0, 0, 1], 1025))
+}
+fn default_ip() -> [u8; 4] {
+    [192, 168, 0, 200]
+}
+fn default_max_connections() -> usize {
+    16
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            listen: default_listen(),
+            ip_address: default_ip(),
+            max_connections: default_max_connections(),
+        }
+    }
+}
+
+/// `[timing]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingConfig {
+    /// Realtime or lockstep.
+    #[serde(default = "default_mode")]
+    pub mode: TimingMode,
+    /// Servo clock (Hz); absent: from I10 (2258.7 Hz by default). Setting it
+    /// also sets I10 = 8 388 608 / kHz.
+    #[serde(default)]
+    pub servo_hz: Option<f64>,
+}
+
+fn default_mode() -> TimingMode {
+    TimingMode::Realtime
+}
+
+impl Default for TimingConfig {
+    fn default() -> Self {
+        Self {
+            mode: default_mode(),
+            servo_hz: None,
+        }
+    }
+}
+
+/// `[plant]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSection {
+    /// Mechanism parameter file (relative to this file); absent: the shipped one.
+    #[serde(default)]
+    pub hcm_config: Option<PathBuf>,
+    /// Time from which the paper's disturbances act (s); a large value: never.
+    #[serde(default)]
+    pub disturbance_on_at: f64,
+    /// Override of the parameter deviation of the true plant (fraction).
+    #[serde(default)]
+    pub deviation: Option<f64>,
+    /// Spring-damper hard stops beyond the limit switches.
+    #[serde(default = "yes")]
+    pub hard_stops: bool,
+    /// A disabled amplifier's axis is held by its holding brake.
+    #[serde(default = "yes")]
+    pub brakes: bool,
+    /// Joint positions at power-on (m or rad), axes 1–8.
+    #[serde(default)]
+    pub initial_position: [f64; AXES],
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for PlantSection {
+    fn default() -> Self {
+        Self {
+            hcm_config: None,
+            disturbance_on_at: 0.0,
+            deviation: None,
+            hard_stops: true,
+            brakes: true,
+            initial_position: [0.0; AXES],
+        }
+    }
+}
+
+/// `[axes]`: home switches (limit switch positions come from the mechanism file).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxesConfig {
+    /// Home switch centre per axis (m or rad).
+    #[serde(default)]
+    pub home_position: [f64; AXES],
+    /// Home switch half-width per axis (m or rad).
+    #[serde(default = "default_home_band")]
+    pub home_band: [f64; AXES],
+}
+
+fn default_home_band() -> [f64; AXES] {
+    [0.002, 0.002, 0.002, 0.002, 0.01, 0.01, 0.002, 0.002]
+}
+
+impl Default for AxesConfig {
+    fn default() -> Self {
+        Self {
+            home_position: [0.0; AXES],
+            home_band: default_home_band(),
+        }
+    }
+}
+
+/// `[faults]`: faults active from power-on (the same as `SIM FAULT …`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultsConfig {
+    /// Delay every reply by this many milliseconds.
+    #[serde(default)]
+    pub delay_ms: u64,
+    /// Drop this many replies (the first ones).
+    #[serde(default)]
+    pub drop_replies: u32,
+    /// Corrupt one byte of this many replies.
+    #[serde(default)]
+    pub corrupt_replies: u32,
+    /// Answer this many GETRESPONSE requests with `BELL ERRnnn CR` …
+    #[serde(default)]
+    pub error_replies: u32,
+    /// … with this error number.
+    #[serde(default = "default_error_code")]
+    pub error_code: u8,
+    /// Encoders (axes 1–8) frozen at their power-on count.
+    #[serde(default)]
+    pub frozen_encoders: Vec<usize>,
+    /// Axes whose + limit switch is tripped.
+    #[serde(default)]
+    pub plus_limit_tripped: Vec<usize>,
+    /// Axes whose − limit switch is tripped.
+    #[serde(default)]
+    pub minus_limit_tripped: Vec<usize>,
+    /// Axes whose amplifier reports a fault.
+    #[serde(default)]
+    pub amp_faults: Vec<usize>,
+}
+
+fn default_error_code() -> u8 {
+    3
+}
+
+impl Default for FaultsConfig {
+    fn default() -> Self {
+        Self {
+            delay_ms: 0,
+            drop_replies: 0,
+            corrupt_replies: 0,
+            error_replies: 0,
+            error_code: default_error_code(),
+            frozen_encoders: Vec::new(),
+            plus_limit_tripped: Vec::new(),
+            minus_limit_tripped: Vec::new(),
+            amp_faults: Vec::new(),
+        }
+    }
+}
+
+/// The whole configuration, as read (paths not yet resolved).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfigFile {
+    /// `[server]`
+    #[serde(default)]
+    pub server: ServerConfig,
+    /// `[timing]`
+    #[serde(default)]
+    pub timing: TimingConfig,
+    /// `[plant]`
+    #[serde(default)]
+    pub plant: PlantSection,
+    /// `[axes]`
+    #[serde(default)]
+    pub axes: AxesConfig,
+    /// `[faults]`
+    #[serde(default)]
+    pub faults: FaultsConfig,
+}
+
+/// A validated configuration with the mechanism parameters loaded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// The file's sections.
+    pub file: SimConfigFile,
+    /// The mechanism parameters.
+    pub hcm: HcmConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            file: SimConfigFile::default(),
+            hcm: HcmConfig::shipped(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// The shipped configuration (`config/sim-umac.toml`).
+    pub fn shipped() -> Self {
+        Self::from_toml_str(SHIPPED_SIM_TOML, "config/sim-umac.toml (embedded)", None)
+            .unwrap_or_else(|e| panic!("the embedded sim-umac.toml is invalid: {e}"))
+    }
+
+    /// Read and validate a configuration file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            file: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string(), path.parent())
+    }
+
+    /// Parse and validate configuration text; `origin` names it in errors and
+    /// relative paths are taken from `dir`.
+    pub fn from_toml_str(
+        text: &str,
+        origin: &str,
+        dir: Option<&Path>,
+    ) -> Result<Self, ConfigError> {
+        let key_error = |key: String, message: String| ConfigError::Key {
+            file: origin.to_string(),
+            key,
+            message,
+        };
+        let deserializer = toml::Deserializer::parse(text)
+            .map_err(|e| key_error(String::new(), e.message().to_string()))?;
+        let file: SimConfigFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let key = e.path().to_string();
+            key_error(key, e.into_inner().message().to_string())
+        })?;
+        let hcm = match &file.plant.hcm_config {
+            Some(p) => {
+                let p = match dir {
+                    Some(d) if p.is_relative() => d.join(p),
+                    _ => p.clone(),
+                };
+                HcmConfig::from_file(p)?
+            }
+            None => HcmConfig::shipped(),
+        };
+        let config = Self { file, hcm };
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| {
+            Err(ConfigError::Key {
+                file: origin.to_string(),
+                key: key.to_string(),
+                message,
+            })
+        };
+        let f = &self.file;
+        if let Some(hz) = f.timing.servo_hz {
+            if !(100.0..=100_000.0).contains(&hz) {
+                return bad(
+                    "timing.servo_hz",
+                    format!("{hz} Hz is outside 100 Hz to 100 kHz"),
+                );
+            }
+        }
+        if let Some(d) = f.plant.deviation {
+            if !(0.0..=0.5).contains(&d) {
+                return bad("plant.deviation", format!("{d} is outside 0 to 0.5"));
+            }
+        }
+        if f.plant.disturbance_on_at.is_nan() || f.plant.disturbance_on_at < 0.0 {
+            return bad(
+                "plant.disturbance_on_at",
+                "must be a time of 0 s or more (inf for never)".into(),
+            );
+        }
+        let limits = &self.hcm.limits;
+        for k in 0..AXES {
+            let q = f.plant.initial_position[k];
+            if !(limits.lower[k]..=limits.upper[k]).contains(&q) {
+                return bad(
+                    &format!("plant.initial_position[{k}]"),
+                    format!(
+                        "axis {} starts at {q}, outside its limit switches {}..{}",
+                        k + 1,
+                        limits.lower[k],
+                        limits.upper[k]
+                    ),
+                );
+            }
+            if f.axes.home_band[k].is_nan() || f.axes.home_band[k] < 0.0 {
+                return bad(&format!("axes.home_band[{k}]"), "must be 0 or more".into());
+            }
+        }
+        if f.server.max_connections == 0 {
+            return bad("server.max_connections", "must be at least 1".into());
+        }
+        if !(1..=22).contains(&f.faults.error_code) {
+            return bad(
+                "faults.error_code",
+                format!("{} is not a Turbo PMAC error (1-22)", f.faults.error_code),
+            );
+        }
+        for (key, list) in [
+            ("faults.frozen_encoders", &f.faults.frozen_encoders),
+            ("faults.plus_limit_tripped", &f.faults.plus_limit_tripped),
+            ("faults.minus_limit_tripped", &f.faults.minus_limit_tripped),
+            ("faults.amp_faults", &f.faults.amp_faults),
+        ] {
+            if let Some(axis) = list.iter().find(|a| !(1..=AXES).contains(a)) {
+                return bad(key, format!("axis {axis} does not exist (1-{AXES})"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The servo frequency (Hz) this configuration asks for, if any.
+    pub fn servo_hz(&self) -> Option<f64> {
+        self.file.timing.servo_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_configuration_parses() {
+        let c = SimConfig::shipped();
+        assert_eq!(c.file.server.listen, default_listen());
+        assert_eq!(c.file.timing.mode, TimingMode::Realtime);
+    }
+
+    #[test]
+    fn empty_text_gives_defaults() {
+        let c = SimConfig::from_toml_str("", "t.toml", None).unwrap();
+        assert_eq!(c.file, SimConfigFile::default());
+    }
+
+    #[test]
+    fn errors_name_file_and_key() {
+        let err = SimConfig::from_toml_str("[timing]\nmode = \"fast\"\n", "t.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.starts_with("t.toml: key `timing.mode`"), "{err}");
+        let err = SimConfig::from_toml_str("[plant]\nbogus = 1\n", "t.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("plant.bogus") || err.contains("bogus"),
+            "{err}"
+        );
+        let err = SimConfig::from_toml_str("[timing]\nservo_hz = 5.0\n", "t.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "t.toml: key `timing.servo_hz`: 5 Hz is outside 100 Hz to 100 kHz"
+        );
+        let err = SimConfig::from_toml_str(
+            "[plant]\ninitial_position = [0.5, 0, 0, 0, 0, 0, 0, 0]\n",
+            "t.toml",
+            None,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("plant.initial_position[0]"), "{err}");
+        let err = SimConfig::from_toml_str("[faults]\namp_faults = [9]\n", "t.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("faults.amp_faults"), "{err}");
+        let err = SimConfig::from_file("/nonexistent/sim.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("/nonexistent/sim.toml: cannot read"),
+            "{err}"
+        );
+        let err = SimConfig::from_toml_str(
+            "[plant]\nhcm_config = \"missing-hcm.toml\"\n",
+            "t.toml",
+            Some(Path::new("/nonexistent")),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("/nonexistent/missing-hcm.toml"), "{err}");
+    }
+
+    #[test]
+    fn timing_mode_from_str() {
+        assert_eq!("lockstep".parse::<TimingMode>(), Ok(TimingMode::Lockstep));
+        assert!("x".parse::<TimingMode>().is_err());
+    }
+}

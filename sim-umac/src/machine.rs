@@ -1,0 +1,336 @@
+//! The simulated UMAC with its machine: the controller, the true plant of
+//! all eight axes behind the servo IC registers, the faults, and simulated
+//! time. One [`Machine::servo_cycle`] advances everything by one servo period.
+//!
+//! Each cycle: DAC counts (±32767 ↔ ±10 V) × amplifier gain drive each motor
+//! whose AENA output is on and whose amplifier is not faulted; the plant
+//! advances by the servo period holding those voltages; the registers then
+//! show the new encoder counts (unless frozen), motor currents on the ADCs,
+//! limit, home and fault flags; then the controller's servo cycle runs
+//! (motors, PLC 0, background PLCs). A disabled amplifier is an open
+//! circuit: no current, and with `brakes` its axis is held where it stopped.
+
+use crate::command::{Reply, Target};
+use crate::config::SimConfig;
+use crate::error::{PmacError, ERR_RUNNING};
+use crate::expr::Cursor;
+use crate::faults::Faults;
+use crate::format;
+use crate::memory::flag;
+use crate::pmac::Controller;
+use hcm_model::{Plant, PlantOptions, Sensors, Vector, AXES};
+
+/// The controller, its plant and the faults.
+#[derive(Debug, Clone)]
+pub struct Machine {
+    /// The controller.
+    pub controller: Controller,
+    /// Faults switched on.
+    pub faults: Faults,
+    plant: Plant,
+    sensors: Sensors,
+    lower: [f64; AXES],
+    upper: [f64; AXES],
+    home: [f64; AXES],
+    home_band: [f64; AXES],
+    motor_volts_per_count: f64,
+    brakes: bool,
+    held: [Option<f64>; AXES],
+    frozen_count: [Option<i64>; AXES],
+    lockstep: bool,
+    dt: f64,
+}
+
+impl Machine {
+    /// A machine powered on with `config`; `lockstep` allows `SIM STEP`.
+    pub fn new(config: &SimConfig, lockstep: bool) -> Self {
+        let hcm = &config.hcm;
+        let file = &config.file;
+        let mut options = PlantOptions::from_config(hcm);
+        options.disturbance_on_at = file.plant.disturbance_on_at;
+        options.hard_stops = file.plant.hard_stops;
+        if let Some(d) = file.plant.deviation {
+            options.deviation = d;
+        }
+        let mut plant = Plant::new(hcm, options);
+        let q0 = Vector::<AXES>::from_column_slice(&file.plant.initial_position);
+        let mut state = *plant.state();
+        state.q = q0;
+        plant.set_state(state);
+        let mut controller = Controller::new();
+        if let Some(hz) = config.servo_hz() {
+            controller.core.ivars[10] = (8_388_608.0 / (hz / 1000.0)).round();
+            controller.save();
+        }
+        let dt = controller.servo_period();
+        let sensors = Sensors::from_config(hcm);
+        let mut machine = Self {
+            controller,
+            faults: Faults::from_config(&file.faults),
+            plant,
+            sensors,
+            lower: hcm.limits.lower,
+            upper: hcm.limits.upper,
+            home: file.axes.home_position,
+            home_band: file.axes.home_band,
+            motor_volts_per_count: sensors.dac_full_scale_motor_volts
+                / hcm_model::sensors::FULL_SCALE_COUNT,
+            brakes: file.plant.brakes,
+            held: file.plant.initial_position.map(Some),
+            frozen_count: [None; AXES],
+            lockstep,
+            dt,
+        };
+        machine.update_registers();
+        for n in 1..=AXES {
+            let counter = machine.controller.core.mem.encoder(n);
+            machine.controller.motors[n - 1].reset(counter);
+        }
+        machine.controller.update_status_words();
+        machine
+    }
+
+    /// The servo period (s).
+    pub fn servo_period(&self) -> f64 {
+        self.dt
+    }
+
+    /// Simulated time since power-on (s).
+    pub fn time(&self) -> f64 {
+        self.controller.cycles() as f64 * self.dt
+    }
+
+    /// Whether time advances only on `SIM STEP`.
+    pub fn is_lockstep(&self) -> bool {
+        self.lockstep
+    }
+
+    /// The true plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The encoder scaling and friends.
+    pub fn sensors(&self) -> &Sensors {
+        &self.sensors
+    }
+
+    /// The motor voltages the amplifiers deliver now (V).
+    pub fn motor_voltages(&self) -> [f64; AXES] {
+        let mem = &self.controller.core.mem;
+        std::array::from_fn(|k| {
+            let n = k + 1;
+            if mem.amp_enable(n) && !self.faults.amp_fault[k] {
+                f64::from(mem.dac(n)) * self.motor_volts_per_count
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// One servo period: plant, registers, controller.
+    pub fn servo_cycle(&mut self) {
+        let u = self.motor_voltages();
+        let t = self.time();
+        self.plant.advance(&u, t, self.dt);
+        let mut state = *self.plant.state();
+        let mut changed = false;
+        let mem = &self.controller.core.mem;
+        for k in 0..AXES {
+            let driven = mem.amp_enable(k + 1) && !self.faults.amp_fault[k];
+            if driven {
+                self.held[k] = None;
+                continue;
+            }
+            state.i[k] = 0.0;
+            if self.brakes {
+                let q = *self.held[k].get_or_insert(state.q[k]);
+                state.q[k] = q;
+                state.qd[k] = 0.0;
+            }
+            changed = true;
+        }
+        if changed {
+            self.plant.set_state(state);
+        }
+        self.update_registers();
+        self.controller.servo_cycle();
+    }
+
+    /// Show the plant's state in the servo IC registers.
+    fn update_registers(&mut self) {
+        let state = self.plant.state();
+        let q: [f64; AXES] = state.q.into();
+        let i: [f64; AXES] = state.i.into();
+        let counts = self.sensors.encoder_counts(&q);
+        let adc = self.sensors.adc_counts(&i);
+        let mem = &mut self.controller.core.mem;
+        for k in 0..AXES {
+            let n = k + 1;
+            let count = if self.faults.frozen_encoder[k] {
+                *self.frozen_count[k].get_or_insert(counts[k])
+            } else {
+                self.frozen_count[k] = None;
+                counts[k]
+            };
+            mem.set_encoder(n, count);
+            mem.set_adc(n, adc[k]);
+            mem.set_flags(
+                n,
+                flag::PLUS_LIMIT,
+                q[k] >= self.upper[k] || self.faults.plus_limit[k],
+            );
+            mem.set_flags(
+                n,
+                flag::MINUS_LIMIT,
+                q[k] <= self.lower[k] || self.faults.minus_limit[k],
+            );
+            mem.set_flags(
+                n,
+                flag::HOME,
+                (q[k] - self.home[k]).abs() <= self.home_band[k],
+            );
+            mem.set_flags(n, flag::FAULT, self.faults.amp_fault[k]);
+        }
+    }
+
+    /// Run `n` servo cycles.
+    pub fn step(&mut self, n: u64) {
+        for _ in 0..n {
+            self.servo_cycle();
+        }
+    }
+}
+
+impl Target for Machine {
+    fn controller(&mut self) -> &mut Controller {
+        &mut self.controller
+    }
+
+    /// `SIM STEP n` (lockstep only), `SIM TIME`, `SIM CYCLES`,
+    /// `SIM STATE axis` (true q, q̇, i), `SIM FAULT …`.
+    fn sim_command(&mut self, c: &mut Cursor<'_>, reply: &mut Reply<'_>) -> Result<(), PmacError> {
+        let at = c.offset();
+        if c.eat_word("STEP") {
+            let n = c.integer("a cycle count")?;
+            if !self.lockstep {
+                return Err(PmacError::new(
+                    ERR_RUNNING,
+                    at,
+                    "SIM STEP needs --timing lockstep: the servo clock runs on wall time",
+                ));
+            }
+            self.step(u64::from(n));
+        } else if c.eat_word("TIME") {
+            reply.line(&format::number(self.time()));
+        } else if c.eat_word("CYCLES") {
+            reply.line(&self.controller.cycles().to_string());
+        } else if c.eat_word("STATE") {
+            let axis_at = c.offset();
+            let n = c.integer("an axis number")? as usize;
+            if !(1..=AXES).contains(&n) {
+                return Err(PmacError::new(
+                    crate::error::ERR_DATA,
+                    axis_at,
+                    format!("axis {n} does not exist (1-{AXES})"),
+                ));
+            }
+            let s = self.plant.state();
+            for v in [s.q[n - 1], s.qd[n - 1], s.i[n - 1]] {
+                reply.line(&format!("{v:e}"));
+            }
+        } else if c.eat_word("FAULT") {
+            self.faults.command(c)?;
+        } else {
+            return Err(c.error("expected STEP, TIME, CYCLES, STATE or FAULT after SIM"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::command::{execute, Session};
+
+    fn machine() -> (Machine, Session) {
+        let mut m = Machine::new(&SimConfig::default(), true);
+        let mut s = Session::new(&mut m.controller);
+        execute(&mut m, &mut s, "I3=2 I6=1");
+        (m, s)
+    }
+
+    #[test]
+    fn a_disabled_axis_does_not_move() {
+        let (mut m, mut s) = machine();
+        execute(&mut m, &mut s, "SIM STEP 100");
+        assert_eq!(m.plant().state().q, Vector::<AXES>::zeros());
+    }
+
+    #[test]
+    fn open_loop_output_moves_the_travel_axis_forward() {
+        let (mut m, mut s) = machine();
+        assert_eq!(execute(&mut m, &mut s, "#7O20 SIM STEP 500"), "\u{6}");
+        let q = m.plant().state().q[6];
+        assert!(q > 0.0, "{q}");
+        let p: f64 = execute(&mut m, &mut s, "#7P")
+            .trim_end_matches(['\r', '\u{6}'])
+            .parse()
+            .unwrap();
+        let expected = (q * m.sensors().counts_per_unit[6]).round();
+        assert!((p - expected).abs() <= 1.0, "{p} vs {expected}");
+        let i: [f64; AXES] = m.plant().state().i.into();
+        assert_eq!(m.controller.core.mem.adc(7), m.sensors().adc_counts(&i)[6]);
+    }
+
+    #[test]
+    fn limit_switch_and_faults_show_in_flags() {
+        let (mut m, mut s) = machine();
+        execute(
+            &mut m,
+            &mut s,
+            "SIM FAULT LIMIT 2 MINUS SIM FAULT AMP 3 SIM STEP 1",
+        );
+        let mem = &m.controller.core.mem;
+        assert_ne!(mem.flags(2) & flag::MINUS_LIMIT, 0);
+        assert_ne!(mem.flags(3) & flag::FAULT, 0);
+        assert_ne!(
+            mem.flags(1) & flag::HOME,
+            0,
+            "axis 1 starts on its home switch"
+        );
+        execute(&mut m, &mut s, "SIM FAULT CLEAR SIM STEP 1");
+        let mem = &m.controller.core.mem;
+        assert_eq!(mem.flags(2) & flag::MINUS_LIMIT, 0);
+        assert_eq!(mem.flags(3) & flag::FAULT, 0);
+    }
+
+    #[test]
+    fn frozen_encoder_holds_its_count() {
+        let (mut m, mut s) = machine();
+        execute(&mut m, &mut s, "#8O30 SIM STEP 50 SIM FAULT ENCODER 8");
+        execute(&mut m, &mut s, "SIM STEP 1");
+        let frozen = m.controller.core.mem.encoder(8);
+        execute(&mut m, &mut s, "SIM STEP 200");
+        assert_eq!(m.controller.core.mem.encoder(8), frozen);
+        execute(&mut m, &mut s, "SIM FAULT ENCODER 8 OFF SIM STEP 1");
+        assert_ne!(m.controller.core.mem.encoder(8), frozen);
+    }
+
+    #[test]
+    fn step_is_refused_in_realtime() {
+        let mut m = Machine::new(&SimConfig::default(), false);
+        let mut s = Session::new(&mut m.controller);
+        execute(&mut m, &mut s, "I3=2");
+        assert_eq!(execute(&mut m, &mut s, "SIM STEP 1"), "\u{7}ERR001\r");
+        assert_eq!(execute(&mut m, &mut s, "SIM CYCLES"), "0\r\u{6}");
+    }
+
+    #[test]
+    fn sim_state_reports_the_true_plant() {
+        let (mut m, mut s) = machine();
+        let r = execute(&mut m, &mut s, "SIM STATE 1 SIM TIME");
+        assert_eq!(r, "0e0\r0e0\r0e0\r0\r\u{6}");
+        assert_eq!(execute(&mut m, &mut s, "SIM STATE 9"), "\u{7}ERR003\r");
+    }
+}
