@@ -3,7 +3,18 @@
 //!
 //! The controller side is sans-IO and clock-free: [`pmac::Controller`] holds
 //! memory, variables, motors and PLCs and advances one servo cycle at a time;
-//! [`command::execute`] runs one command payload for a [`command::Session`].
+//! [`command::execute`] runs one command payload for a [`command::Session`];
+//! [`machine::Machine`] puts the `hcm-model` plant behind the registers.
+//! [`spawn`] serves it over TCP (see `docs/sim-umac.md`):
+//!
+//! ```no_run
+//! let mut config = sim_umac::SimConfig::default();
+//! config.file.server.listen = "127.0.0.1:0".parse().unwrap();
+//! config.file.timing.mode = sim_umac::TimingMode::Lockstep;
+//! let sim = sim_umac::spawn(config).unwrap();
+//! println!("sim-umac on {}", sim.local_addr());
+//! sim.shutdown();
+//! ```
 
 pub mod command;
 pub mod config;
@@ -18,4 +29,8 @@ pub mod motor;
 pub mod mvar;
 pub mod plc;
 pub mod pmac;
+pub mod server;
 pub mod vars;
+
+pub use config::{SimConfig, TimingMode};
+pub use server::{spawn, ClockStats, ServerError, SimHandle};

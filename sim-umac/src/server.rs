@@ -1,0 +1,549 @@
+//! The TCP server: one task per connection on a tokio runtime of its own
+//! thread, each connection with its own session (I3/I6, addressed motor,
+//! pending text), every request answered as the reference says or refused
+//! as `docs/sim-umac.md` documents, link faults applied on the way out; and
+//! in realtime timing the servo clock thread.
+
+use crate::command::{execute, execute_line_checked, Session};
+use crate::config::{SimConfig, TimingMode};
+use crate::faults::LinkFault;
+use crate::machine::Machine;
+use bytes::Bytes;
+use futures::{SinkExt, StreamExt};
+use pmac_protocol::{
+    BitAction, PendingText, Reply, Request, ServerCodec, WriteBufferStatus, MAX_REPLY_LEN,
+};
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use tokio::sync::watch;
+use tokio_util::codec::Framed;
+
+/// The server could not start.
+#[derive(Debug, Error)]
+pub enum ServerError {
+    /// The listen address could not be bound.
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The runtime or a thread could not be started.
+    #[error("cannot start the server: {0}")]
+    Start(std::io::Error),
+}
+
+/// The acknowledging byte of SENDLINE, SETMEM, SETBIT and PORT writes.
+const ACK_BYTE: u8 = 0x06;
+
+/// Host-port bytes and the IP address, the board-level state PORT and
+/// IPADDRESS requests see.
+#[derive(Debug)]
+struct Board {
+    ip: [u8; 4],
+    ports: [u8; 256],
+}
+
+/// What every connection shares.
+struct Shared {
+    machine: Arc<Mutex<Machine>>,
+    board: Mutex<Board>,
+    close_tx: watch::Sender<u64>,
+    connections: AtomicU64,
+    max_connections: u64,
+}
+
+/// Lock a mutex, recovering the data if a holder panicked.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Figures of the realtime servo clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ClockStats {
+    /// Servo cycles run by the clock thread.
+    pub cycles: u64,
+    /// Wall time since the clock started (s).
+    pub elapsed: f64,
+    /// Cycles that started more than one period late.
+    pub late_cycles: u64,
+    /// Times the clock fell more than a second behind and resynchronised.
+    pub resyncs: u64,
+}
+
+impl ClockStats {
+    /// Achieved servo rate (Hz).
+    pub fn rate(&self) -> f64 {
+        if self.elapsed > 0.0 {
+            self.cycles as f64 / self.elapsed
+        } else {
+            0.0
+        }
+    }
+}
+
+/// A running simulator. Dropping it shuts it down.
+pub struct SimHandle {
+    local_addr: SocketAddr,
+    machine: Arc<Mutex<Machine>>,
+    stop_tx: watch::Sender<bool>,
+    server: Option<std::thread::JoinHandle<()>>,
+    clock_stop: Arc<AtomicBool>,
+    clock: Option<std::thread::JoinHandle<()>>,
+    clock_stats: Arc<Mutex<ClockStats>>,
+}
+
+impl SimHandle {
+    /// The address the server listens on.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local_addr
+    }
+
+    /// The simulated machine (for embedding and tests; hold the lock briefly).
+    pub fn machine(&self) -> Arc<Mutex<Machine>> {
+        Arc::clone(&self.machine)
+    }
+
+    /// The realtime clock's figures so far (all zero in lockstep).
+    pub fn clock_stats(&self) -> ClockStats {
+        *lock(&self.clock_stats)
+    }
+
+    /// Stop accepting, close every connection, stop the clock, and wait.
+    pub fn shutdown(mut self) {
+        self.stop();
+    }
+
+    fn stop(&mut self) {
+        let _ = self.stop_tx.send(true);
+        self.clock_stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.server.take() {
+            let _ = t.join();
+        }
+        if let Some(t) = self.clock.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for SimHandle {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Start a simulator as configured: bind `config.file.server.listen`, serve
+/// on a thread of its own, and in realtime timing run the servo clock.
+/// Works with or without a surrounding tokio runtime.
+pub fn spawn(config: SimConfig) -> Result<SimHandle, ServerError> {
+    let addr = config.file.server.listen;
+    let listener =
+        std::net::TcpListener::bind(addr).map_err(|source| ServerError::Bind { addr, source })?;
+    listener
+        .set_nonblocking(true)
+        .map_err(|source| ServerError::Bind { addr, source })?;
+    let local_addr = listener
+        .local_addr()
+        .map_err(|source| ServerError::Bind { addr, source })?;
+    let lockstep = config.file.timing.mode == TimingMode::Lockstep;
+    let machine = Arc::new(Mutex::new(Machine::new(&config, lockstep)));
+    let (close_tx, _) = watch::channel(0u64);
+    let shared = Arc::new(Shared {
+        machine: Arc::clone(&machine),
+        board: Mutex::new(Board {
+            ip: config.file.server.ip_address,
+            ports: [0; 256],
+        }),
+        close_tx,
+        connections: AtomicU64::new(0),
+        max_connections: config.file.server.max_connections as u64,
+    });
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(ServerError::Start)?;
+    let server = std::thread::Builder::new()
+        .name("sim-umac-server".into())
+        .spawn(move || runtime.block_on(accept_loop(listener, shared, stop_rx)))
+        .map_err(ServerError::Start)?;
+    let clock_stop = Arc::new(AtomicBool::new(false));
+    let clock_stats = Arc::new(Mutex::new(ClockStats::default()));
+    let clock = if lockstep {
+        None
+    } else {
+        let machine = Arc::clone(&machine);
+        let stop = Arc::clone(&clock_stop);
+        let stats = Arc::clone(&clock_stats);
+        Some(
+            std::thread::Builder::new()
+                .name("sim-umac-clock".into())
+                .spawn(move || run_clock(&machine, &stop, &stats))
+                .map_err(ServerError::Start)?,
+        )
+    };
+    tracing::info!(%local_addr, ?lockstep, "sim-umac serving");
+    Ok(SimHandle {
+        local_addr,
+        machine,
+        stop_tx,
+        server: Some(server),
+        clock_stop,
+        clock,
+        clock_stats,
+    })
+}
+
+/// The realtime servo clock: one cycle per period against absolute deadlines
+/// (start + n·period), catching up after a late wake, resynchronising if
+/// more than a second behind.
+fn run_clock(machine: &Mutex<Machine>, stop: &AtomicBool, stats: &Mutex<ClockStats>) {
+    let period = Duration::from_secs_f64(lock(machine).servo_period());
+    let start = Instant::now();
+    let mut base = start;
+    let mut n: u32 = 0;
+    let mut local = ClockStats::default();
+    while !stop.load(Ordering::Relaxed) {
+        lock(machine).servo_cycle();
+        local.cycles += 1;
+        n += 1;
+        let deadline = base + period * n;
+        let now = Instant::now();
+        if deadline > now {
+            std::thread::sleep(deadline - now);
+        } else {
+            let behind = now - deadline;
+            if behind > period {
+                local.late_cycles += 1;
+            }
+            if behind > Duration::from_secs(1) {
+                local.resyncs += 1;
+                base = now;
+                n = 0;
+            }
+        }
+        if n % 256 == 0 {
+            local.elapsed = start.elapsed().as_secs_f64();
+            *lock(stats) = local;
+        }
+    }
+    local.elapsed = start.elapsed().as_secs_f64();
+    *lock(stats) = local;
+}
+
+async fn accept_loop(
+    listener: std::net::TcpListener,
+    shared: Arc<Shared>,
+    mut stop_rx: watch::Receiver<bool>,
+) {
+    let listener = match tokio::net::TcpListener::from_std(listener) {
+        Ok(l) => l,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot register the listener");
+            return;
+        }
+    };
+    let mut tasks = tokio::task::JoinSet::new();
+    loop {
+        tokio::select! {
+            _ = stop_rx.changed() => break,
+            accepted = listener.accept() => {
+                let (stream, peer) = match accepted {
+                    Ok(a) => a,
+                    Err(e) => {
+                        tracing::warn!(error = %e, "accept failed");
+                        tokio::time::sleep(Duration::from_millis(10)).await;
+                        continue;
+                    }
+                };
+                if shared.connections.load(Ordering::Relaxed) >= shared.max_connections {
+                    tracing::warn!(%peer, max = shared.max_connections, "connection refused: too many connections");
+                    drop(stream);
+                    continue;
+                }
+                let _ = stream.set_nodelay(true);
+                shared.connections.fetch_add(1, Ordering::Relaxed);
+                let shared = Arc::clone(&shared);
+                let stop_rx = stop_rx.clone();
+                tasks.spawn(async move {
+                    tracing::info!(%peer, "connected");
+                    serve(stream, &shared, stop_rx).await;
+                    shared.connections.fetch_sub(1, Ordering::Relaxed);
+                    tracing::info!(%peer, "disconnected");
+                });
+            }
+            Some(_) = tasks.join_next(), if !tasks.is_empty() => {}
+        }
+    }
+    tasks.shutdown().await;
+}
+
+/// One connection's state.
+struct Connection {
+    session: Session,
+    pending: PendingText,
+}
+
+async fn serve(stream: tokio::net::TcpStream, shared: &Shared, mut stop_rx: watch::Receiver<bool>) {
+    let mut framed = Framed::new(stream, ServerCodec::new());
+    let mut close_rx = shared.close_tx.subscribe();
+    let mut exempt_epoch = *close_rx.borrow_and_update();
+    let mut conn = {
+        let mut m = lock(&shared.machine);
+        Connection {
+            session: Session::new(&mut m.controller),
+            pending: PendingText::default(),
+        }
+    };
+    loop {
+        let request = tokio::select! {
+            _ = stop_rx.changed() => break,
+            changed = close_rx.changed() => {
+                if changed.is_err() || *close_rx.borrow_and_update() > exempt_epoch {
+                    tracing::info!("closing the connection (SIM FAULT CLOSE)");
+                    break;
+                }
+                continue;
+            }
+            next = framed.next() => match next {
+                None => break,
+                Some(Err(e)) => {
+                    tracing::warn!(error = %e, "malformed request stream; closing the connection");
+                    break;
+                }
+                Some(Ok(request)) => request,
+            },
+        };
+        let (reply, fault) = {
+            let mut m = lock(&shared.machine);
+            let epoch_before = m.faults.close_epoch;
+            let reply = answer(&mut m, shared, &mut conn, request);
+            let fault = if conn.session.sim_in_line {
+                LinkFault::default()
+            } else {
+                m.faults
+                    .take_link_fault(matches!(reply, Some(Reply::Text(_))))
+            };
+            if m.faults.close_epoch != epoch_before {
+                exempt_epoch = m.faults.close_epoch;
+                let _ = shared.close_tx.send(m.faults.close_epoch);
+            }
+            (reply, fault)
+        };
+        let Some(reply) = apply_fault(reply, fault).await else {
+            continue;
+        };
+        if let Err(e) = framed.send(reply).await {
+            tracing::warn!(error = %e, "cannot send the reply; closing the connection");
+            break;
+        }
+    }
+    lock(&shared.machine)
+        .controller
+        .end_session(conn.session.id);
+}
+
+/// Apply a link fault to a reply: delay, drop, corrupt or replace it.
+async fn apply_fault(reply: Option<Reply>, fault: LinkFault) -> Option<Reply> {
+    if fault.delay_ms > 0 {
+        tokio::time::sleep(Duration::from_millis(fault.delay_ms)).await;
+    }
+    let reply = reply?;
+    if fault.drop {
+        tracing::debug!("fault: reply dropped");
+        return None;
+    }
+    if let (Some(code), Reply::Text(_)) = (fault.error, &reply) {
+        return Some(Reply::Text(Bytes::from(format!("\u{7}ERR{code:03}\r"))));
+    }
+    if fault.corrupt {
+        let mut bytes = reply.to_vec().unwrap_or_default();
+        if !bytes.is_empty() {
+            let at = bytes.len() / 2;
+            bytes[at] ^= 0xA5;
+        }
+        // Raw bytes go out as they are; Memory is the variant that sends raw.
+        return Some(Reply::Memory(Bytes::from(bytes)));
+    }
+    Some(reply)
+}
+
+/// The next packet of pending text, or a bare ACK when none is left.
+fn next_text(pending: &mut PendingText, max: usize) -> Reply {
+    Reply::Text(
+        pending
+            .next_chunk(max)
+            .unwrap_or_else(|| Bytes::from_static(b"\x06")),
+    )
+}
+
+/// Answer one request (`None`: nothing is sent, e.g. I3=0 with no output).
+fn answer(
+    m: &mut Machine,
+    shared: &Shared,
+    conn: &mut Connection,
+    request: Request,
+) -> Option<Reply> {
+    let session = &mut conn.session;
+    session.sim_in_line = false;
+    Some(match request {
+        Request::GetResponse { command } => {
+            let text = execute(m, session, &String::from_utf8_lossy(&command));
+            if text.is_empty() {
+                return None;
+            }
+            conn.pending = PendingText::new(Bytes::from(text));
+            next_text(&mut conn.pending, MAX_REPLY_LEN)
+        }
+        Request::GetBuffer { max } => next_text(&mut conn.pending, usize::from(max)),
+        Request::SendLine { line } => {
+            let text = execute(m, session, &String::from_utf8_lossy(&line));
+            conn.pending = PendingText::new(Bytes::from(text));
+            Reply::Byte(ACK_BYTE)
+        }
+        Request::ReadReady => Reply::ReadReady(conn.pending.read_ready()),
+        Request::Flush => {
+            conn.pending = PendingText::default();
+            Reply::Byte(pmac_protocol::FLUSH_ACK)
+        }
+        Request::GetMem { offset, len } => {
+            let mem = &m.controller.core.mem;
+            let offset = usize::from(offset);
+            let len = usize::from(len);
+            let available = crate::memory::DPRAM_BYTES.saturating_sub(offset).min(len);
+            let mut bytes = mem
+                .dpram_bytes(offset, available)
+                .map(<[u8]>::to_vec)
+                .unwrap_or_default();
+            if bytes.len() < len {
+                tracing::debug!(offset, len, "GETMEM beyond the DPRAM: padded with zeros");
+                bytes.resize(len, 0);
+            }
+            Reply::Memory(Bytes::from(bytes))
+        }
+        Request::SetMem { offset, data } => {
+            let offset = usize::from(offset);
+            let fit = crate::memory::DPRAM_BYTES
+                .saturating_sub(offset)
+                .min(data.len());
+            if fit < data.len() {
+                tracing::debug!(
+                    offset,
+                    len = data.len(),
+                    "SETMEM beyond the DPRAM: truncated"
+                );
+            }
+            let _ = m
+                .controller
+                .core
+                .mem
+                .write_dpram_bytes(offset, &data[..fit]);
+            Reply::Byte(ACK_BYTE)
+        }
+        Request::SetBit {
+            offset,
+            mask,
+            action,
+        } => {
+            let r = m.controller.core.mem.dpram_set_bits(
+                usize::from(offset),
+                mask.to_le_bytes(),
+                action == BitAction::Set,
+            );
+            if let Err(e) = r {
+                tracing::debug!(error = %e, "SETBIT ignored");
+            }
+            Reply::Byte(ACK_BYTE)
+        }
+        Request::PortRead { port } => {
+            Reply::Byte(lock(&shared.board).ports[usize::from(port & 0xFF)])
+        }
+        Request::PortWrite { port, value } => {
+            lock(&shared.board).ports[usize::from(port & 0xFF)] = value;
+            Reply::Byte(ACK_BYTE)
+        }
+        Request::CtrlResponse { character } => Reply::Control(Bytes::from(control(m, character))),
+        Request::WriteBuffer { lines } => {
+            let text = String::from_utf8_lossy(&lines);
+            let mut status = WriteBufferStatus {
+                error: None,
+                line: 0,
+            };
+            for (n, line) in text
+                .split(['\0', '\r', '\n'])
+                .filter(|l| !l.trim().is_empty())
+                .enumerate()
+            {
+                status.line = (n + 1) as u16;
+                if let Err((_, e)) = execute_line_checked(m, session, line) {
+                    tracing::debug!(line, error = %e, "WRITEBUFFER line refused");
+                    status.error = Some(pmac_protocol::PmacError::from_number(u16::from(e.code)));
+                    break;
+                }
+            }
+            Reply::WriteBuffer(status)
+        }
+        Request::IpAddressRead => Reply::IpAddress(lock(&shared.board).ip),
+        Request::IpAddressWrite { address } => {
+            lock(&shared.board).ip = address;
+            Reply::IpAddress(address)
+        }
+        Request::Undocumented { code, .. } => {
+            tracing::debug!(?code, "undocumented request refused with ERR003");
+            Reply::Text(Bytes::from_static(b"\x07ERR003\r"))
+        }
+    })
+}
+
+/// The raw text of a CTRL_RESPONSE: one CR-terminated item per motor (or
+/// one for global / C.S. status), no ACK. `^K` kills every motor.
+fn control(m: &mut Machine, character: u8) -> String {
+    let c = &mut m.controller;
+    let motors = 1..=crate::memory::CHANNELS;
+    let period_ms = c.servo_period() * 1000.0;
+    let mut out = String::new();
+    match character {
+        0x02 => motors.for_each(|n| {
+            let (w1, w2) = c.motor_status(n);
+            out.push_str(&format!("{w1:06X}{w2:06X}\r"));
+        }),
+        0x03 => out.push_str("000000000000000000\r"),
+        0x06 => motors.for_each(|n| {
+            out.push_str(&format!(
+                "{}\r",
+                crate::format::number(c.motors[n - 1].following_error())
+            ));
+        }),
+        0x07 => {
+            let (w1, w2) = c.global_status();
+            out.push_str(&format!("{w1:06X}{w2:06X}\r"));
+        }
+        0x0B => {
+            for n in motors {
+                c.motors[n - 1].kill(&mut c.core.mem, n);
+            }
+        }
+        0x10 => motors.for_each(|n| {
+            out.push_str(&format!("{}\r", c.motors[n - 1].position));
+        }),
+        0x16 => motors.for_each(|n| {
+            let v = c.motors[n - 1].velocity / period_ms;
+            out.push_str(&format!(
+                "{}\r",
+                crate::format::number((v * 1000.0).round() / 1000.0)
+            ));
+        }),
+        other => {
+            tracing::debug!(
+                character = other,
+                "control character not implemented: ERR003"
+            );
+            out.push_str("\u{7}ERR003\r");
+        }
+    }
+    out
+}
