@@ -1,0 +1,270 @@
+//! Conformance over real TCP with pmac-protocol's client: the handshake,
+//! every request code, errors, GETBUFFER continuation, concurrent clients.
+
+mod common;
+
+use bytes::Bytes;
+use common::{start, Client};
+use pmac_protocol::{BitAction, Reply, Request, WriteBufferStatus};
+use sim_umac::TimingMode;
+use std::io::{Read, Write};
+use std::time::Duration;
+
+#[tokio::test]
+async fn handshake_answers_the_version_line() {
+    let sim = start(TimingMode::Lockstep);
+    let mut c = Client::connect(&sim).await;
+    let reply = c.command("i6=1 i3=2 ver").await;
+    assert_eq!(reply, "1.947  \r\u{6}");
+    // The form one client checks: ^\d+\.\d+\s*\r\x06$
+    let (num, rest) = reply.split_once('.').unwrap();
+    assert!(num.chars().all(|c| c.is_ascii_digit()));
+    let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+    assert!(!digits.is_empty());
+    assert!(rest[digits.len()..].trim_start_matches(' ') == "\r\u{6}");
+    assert_eq!(
+        c.lines("CID CPU TYPE VERSION").await,
+        ["602413", "DSP56321", "TURBO2", "1.947  "]
+    );
+}
+
+#[tokio::test]
+async fn garbage_is_bell_err003() {
+    let sim = start(TimingMode::Lockstep);
+    let mut c = Client::handshake(&sim).await;
+    assert_eq!(c.command("garbage").await, "\u{7}ERR003\r");
+    assert_eq!(c.command("P1=").await, "\u{7}ERR003\r");
+    assert_eq!(c.command("#1J=").await, "\u{7}ERR003\r");
+    // Still serving afterwards, with replies in order.
+    assert_eq!(
+        c.command("P1=25 P2=50 P3=75 P1..3").await,
+        "25\r50\r75\r\u{6}"
+    );
+}
+
+#[tokio::test]
+async fn long_replies_come_by_getbuffer_continuation() {
+    let sim = start(TimingMode::Lockstep);
+    let mut c = Client::handshake(&sim).await;
+    c.command("P0..1999=12").await;
+    let reply = c.command("P0..1999").await;
+    assert!(reply.len() > 3000, "{}", reply.len());
+    assert_eq!(reply, "12\r".repeat(2000) + "\u{6}");
+    assert_eq!(c.continuations, 4, "6001 bytes = 1400 × 4 + 401");
+}
+
+#[tokio::test]
+async fn every_request_code() {
+    let sim = start(TimingMode::Lockstep);
+    let mut c = Client::handshake(&sim).await;
+
+    // SENDLINE, READREADY, GETBUFFER.
+    let r = c
+        .request(Request::send_line(Bytes::from_static(b"P5=5 P5")).unwrap())
+        .await;
+    assert_eq!(r, Reply::Byte(0x06));
+    match c.request(Request::read_ready()).await {
+        Reply::ReadReady(ready) => assert!(ready.text_waiting()),
+        other => panic!("{other:?}"),
+    }
+    let r = c.request(Request::get_buffer(1400).unwrap()).await;
+    assert_eq!(r, Reply::Text(Bytes::from_static(b"5\r\x06")));
+    match c.request(Request::read_ready()).await {
+        Reply::ReadReady(ready) => assert!(!ready.text_waiting()),
+        other => panic!("{other:?}"),
+    }
+
+    // FLUSH discards pending text and answers '@'.
+    c.request(Request::send_line(Bytes::from_static(b"P5")).unwrap())
+        .await;
+    assert_eq!(c.request(Request::flush()).await, Reply::Byte(0x40));
+    match c.request(Request::read_ready()).await {
+        Reply::ReadReady(ready) => assert!(!ready.text_waiting()),
+        other => panic!("{other:?}"),
+    }
+
+    // SETMEM / GETMEM / SETBIT, and a DP M-variable seeing the same bytes.
+    let offset = 4 * 0x450;
+    let r = c
+        .request(Request::set_mem(offset, Bytes::from_static(&[1, 2, 3, 4])).unwrap())
+        .await;
+    assert_eq!(r, Reply::Byte(0x06));
+    let r = c
+        .request(Request::set_bit(offset, 0x8000_0000, BitAction::Set))
+        .await;
+    assert_eq!(r, Reply::Byte(0x06));
+    let r = c
+        .request(Request::set_bit(offset, 0x0000_0001, BitAction::Clear))
+        .await;
+    assert_eq!(r, Reply::Byte(0x06));
+    let r = c.request(Request::get_mem(offset, 4).unwrap()).await;
+    assert_eq!(r, Reply::Memory(Bytes::from_static(&[0, 2, 3, 0x84])));
+    c.command("M1000->DP:$060450 M1001->Y:$060450,0,16 M1002->X:$060450,0,16")
+        .await;
+    let expected = i32::from_le_bytes([0, 2, 3, 0x84]);
+    assert_eq!(
+        c.lines("M1000 M1001 M1002").await,
+        [expected.to_string(), "512".into(), "33795".into()]
+    );
+    c.command("M1000=-2").await;
+    let r = c.request(Request::get_mem(offset, 4).unwrap()).await;
+    assert_eq!(
+        r,
+        Reply::Memory(Bytes::copy_from_slice(&(-2i32).to_le_bytes()))
+    );
+    // GETMEM at the end of DPRAM pads with zeros.
+    let r = c.request(Request::get_mem(65_534, 4).unwrap()).await;
+    assert_eq!(r, Reply::Memory(Bytes::from_static(&[0, 0, 0, 0])));
+
+    // PORT write and read.
+    assert_eq!(
+        c.request(Request::port_write(3, 0x5A)).await,
+        Reply::Byte(0x06)
+    );
+    assert_eq!(c.request(Request::port_read(3)).await, Reply::Byte(0x5A));
+
+    // CTRL_RESPONSE ^P (positions), ^B (status), ^G (global), ^V, ^F; ^X refused.
+    c.command("SIM STEP 1").await;
+    match c.request(Request::ctrl_response(0x10).unwrap()).await {
+        Reply::Control(text) => assert_eq!(&text[..], b"0\r0\r0\r0\r0\r0\r0\r0\r"),
+        other => panic!("{other:?}"),
+    }
+    match c.request(Request::ctrl_response(0x02).unwrap()).await {
+        Reply::Control(text) => assert_eq!(text.len(), 8 * 13),
+        other => panic!("{other:?}"),
+    }
+    match c.request(Request::ctrl_response(0x07).unwrap()).await {
+        Reply::Control(text) => assert_eq!(&text[..], b"000000000000\r"),
+        other => panic!("{other:?}"),
+    }
+    for ch in [0x06, 0x16] {
+        match c.request(Request::ctrl_response(ch).unwrap()).await {
+            Reply::Control(text) => assert_eq!(&text[..], b"0\r0\r0\r0\r0\r0\r0\r0\r"),
+            other => panic!("{other:?}"),
+        }
+    }
+    match c.request(Request::ctrl_response(0x18).unwrap()).await {
+        Reply::Control(text) => assert_eq!(&text[..], b"\x07ERR003\r"),
+        other => panic!("{other:?}"),
+    }
+
+    // WRITEBUFFER: a PLC download; an error reports its number and line.
+    let lines = b"OPEN PLC 1 CLEAR\0P10=P10+1\0CLOSE\0";
+    let r = c
+        .request(Request::write_buffer(Bytes::from_static(lines)).unwrap())
+        .await;
+    assert_eq!(
+        r,
+        Reply::WriteBuffer(WriteBufferStatus {
+            error: None,
+            line: 3
+        })
+    );
+    assert_eq!(c.lines("LIST PLC 1").await, ["P10=(P10+1)"]);
+    let bad = b"P1=1\0OPEN PLC 1 CLEAR\0ENDIF\0CLOSE\0";
+    match c
+        .request(Request::write_buffer(Bytes::from_static(bad)).unwrap())
+        .await
+    {
+        Reply::WriteBuffer(status) => {
+            assert_eq!(status.line, 4);
+            assert_eq!(status.error.map(|e| e.number()), Some(9));
+        }
+        other => panic!("{other:?}"),
+    }
+
+    // IPADDRESS read and write.
+    assert_eq!(
+        c.request(Request::ip_address_read()).await,
+        Reply::IpAddress([192, 168, 0, 200])
+    );
+    assert_eq!(
+        c.request(Request::ip_address_write([10, 0, 0, 7])).await,
+        Reply::IpAddress([10, 0, 0, 7])
+    );
+    assert_eq!(
+        c.request(Request::ip_address_read()).await,
+        Reply::IpAddress([10, 0, 0, 7])
+    );
+}
+
+/// Raw packets: the client quirks, and the undocumented codes (which the
+/// protocol crate's client refuses to send) answered BELL ERR003.
+#[test]
+fn raw_packets_quirks_and_undocumented_codes() {
+    let sim = start(TimingMode::Lockstep);
+    let mut s = std::net::TcpStream::connect(sim.local_addr()).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut exchange = |packet: &[u8]| -> Vec<u8> {
+        s.write_all(packet).unwrap();
+        let mut buf = [0u8; 2048];
+        let n = s.read(&mut buf).unwrap();
+        buf[..n].to_vec()
+    };
+    let mut cmd = vec![0x40, 0xBF, 0, 0, 0, 0, 0, 9];
+    cmd.extend_from_slice(b"i3=2 i6=1");
+    assert_eq!(exchange(&cmd), b"\x06");
+    // CTRL_RESPONSE with the character in byte 2 instead of byte 3.
+    assert_eq!(
+        exchange(&[0xC0, 0xC4, 0x10, 0, 0, 0, 0, 0]),
+        b"0\r0\r0\r0\r0\r0\r0\r0\r"
+    );
+    for code in [0xB1u8, 0xBB, 0xC7, 0xCB] {
+        assert_eq!(
+            exchange(&[0xC0, code, 0, 0, 0, 0, 0, 0]),
+            b"\x07ERR003\r",
+            "code {code:02X}"
+        );
+    }
+    // A packet with an unknown request type closes the connection.
+    s.write_all(&[0x12, 0xBF, 0, 0, 0, 0, 0, 0]).unwrap();
+    let mut buf = [0u8; 16];
+    assert_eq!(s.read(&mut buf).unwrap(), 0, "closed");
+    // The server keeps serving others.
+    let mut s2 = std::net::TcpStream::connect(sim.local_addr()).unwrap();
+    s2.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s2.write_all(&[0x40, 0xBF, 0, 0, 0, 0, 0, 3, b'C', b'I', b'D'])
+        .unwrap();
+    let n = s2.read(&mut buf).unwrap();
+    assert_eq!(
+        &buf[..n],
+        b"602413\r\n",
+        "a new connection starts with the power-on I3=1"
+    );
+}
+
+#[tokio::test]
+async fn two_clients_at_once_without_cross_talk() {
+    let sim = start(TimingMode::Lockstep);
+    let mut a = Client::handshake(&sim).await;
+    let mut b = Client::connect(&sim).await;
+    assert_eq!(b.command("I3=2 I6=3").await, "\u{6}");
+    assert_eq!(a.lines("I6").await, ["1"], "A keeps its own I6");
+    a.command("#2").await;
+    b.command("#5").await;
+    let task_a = tokio::spawn(async move {
+        for k in 0..200 {
+            let r = a.command(&format!("P100={k} P100 ? I6")).await;
+            assert_eq!(r, format!("{k}\r842000000000\r1\r\u{6}"));
+        }
+        a
+    });
+    let task_b = tokio::spawn(async move {
+        for k in 0..200 {
+            let v = 10_000 + k;
+            let r = b.command(&format!("P200={v} P200 ? I6")).await;
+            assert_eq!(r, format!("{v}\r842000000000\r3\r\u{6}"));
+        }
+        b
+    });
+    let mut a = task_a.await.unwrap();
+    let mut b = task_b.await.unwrap();
+    assert_eq!(a.lines("P100 P200").await, ["199", "10199"]);
+    // Each kept its addressed motor: A drives #2, B drives #5.
+    a.command("O10").await;
+    b.command("O-10").await;
+    let m = sim.machine();
+    let m = m.lock().unwrap();
+    assert_eq!(m.controller.core.mem.dac(2), 2048);
+    assert_eq!(m.controller.core.mem.dac(5), -2048);
+}
