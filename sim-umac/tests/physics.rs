@@ -60,7 +60,10 @@ async fn a_constant_dac_moves_the_encoder_as_the_model_predicts() {
     let dt = sim.machine().lock().unwrap().servo_period();
     let config = SimConfig::default();
     let cycles = 2000;
-    assert_eq!(c.command("M714=1 M814=1 M702=6000 M802=-9000").await, "\u{6}");
+    assert_eq!(
+        c.command("M714=1 M814=1 M702=6000 M802=-9000").await,
+        "\u{6}"
+    );
     c.command(&format!("SIM STEP {cycles}")).await;
     let got = c.lines("M701 M801").await;
     let got: Vec<i64> = got.iter().map(|v| v.parse().unwrap()).collect();
@@ -71,7 +74,11 @@ async fn a_constant_dac_moves_the_encoder_as_the_model_predicts() {
     for (got, want) in [(got[0], want7), (got[1], want8)] {
         let wrapped = Sensors::wrap_24(want) as i64;
         let error = (got - wrapped).abs() as f64 / want.abs() as f64;
-        assert!(error < 0.01, "encoder {got}, model {wrapped}: {:.3} %", error * 100.0);
+        assert!(
+            error < 0.01,
+            "encoder {got}, model {wrapped}: {:.3} %",
+            error * 100.0
+        );
     }
     // The other axes' amplifiers are off: their encoders did not move.
     assert_eq!(c.lines("M101 M301 M501").await, ["0", "0", "0"]);
@@ -98,7 +105,10 @@ async fn the_limit_flag_sets_at_the_configured_position() {
         previous_q = q;
     }
     let (before, at) = tripped_at.expect("the + limit trips");
-    assert!(before < upper && at >= upper, "{before} .. {at} around {upper}");
+    assert!(
+        before < upper && at >= upper,
+        "{before} .. {at} around {upper}"
+    );
     assert!(at - upper < 0.01, "flag late: q = {at}");
     let status = c.lines("#7?").await;
     let word1 = u32::from_str_radix(&status[0][..6], 16).unwrap();
@@ -107,7 +117,10 @@ async fn the_limit_flag_sets_at_the_configured_position() {
     let lines = c.lines("SIM STEP 3000 SIM STATE 7 M722").await;
     let q: f64 = lines[0].parse().unwrap();
     let qd: f64 = lines[1].parse().unwrap();
-    assert!(q > upper + overtravel && q < upper + overtravel + 0.05, "q = {q}");
+    assert!(
+        q > upper + overtravel && q < upper + overtravel + 0.05,
+        "q = {q}"
+    );
     assert!(qd.abs() < 0.05, "resting against the stop: {qd}");
     assert_eq!(lines[3], "0", "− limit clear");
 }
@@ -138,7 +151,9 @@ async fn host_silence_for_the_watchdog_timeout_zeroes_the_dacs() {
     for line in &plc {
         assert_eq!(c.command(line).await, "\u{6}", "{line}");
     }
-    let outputs: String = (1..=8).map(|n| format!("M{n}14=1 M{n}02={} ", 1000 * n)).collect();
+    let outputs: String = (1..=8)
+        .map(|n| format!("M{n}14=1 M{n}02={} ", 1000 * n))
+        .collect();
     let offset = 4 * 0x450;
     let mut beat = 0u32;
     c.request(Request::set_mem(offset, Bytes::copy_from_slice(&beat.to_le_bytes())).unwrap())
@@ -152,7 +167,10 @@ async fn host_silence_for_the_watchdog_timeout_zeroes_the_dacs() {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     let dacs = c.lines("M102,8,100").await;
-    assert_eq!(dacs, (1..=8).map(|n| (1000 * n).to_string()).collect::<Vec<_>>());
+    assert_eq!(
+        dacs,
+        (1..=8).map(|n| (1000 * n).to_string()).collect::<Vec<_>>()
+    );
     assert_eq!(c.lines("M114,8,100").await, vec!["1"; 8]);
     // Silence for 200 ms (> 44 ms): every DAC zero, every amplifier off.
     tokio::time::sleep(Duration::from_millis(200)).await;
@@ -187,7 +205,10 @@ async fn lockstep_runs_are_bit_identical() {
     let second = run().await;
     assert_eq!(first.len(), 20 * (16 + 9));
     assert_eq!(first, second);
-    assert!(first.iter().any(|v| v != "0" && v != "0e0"), "something moved");
+    assert!(
+        first.iter().any(|v| v != "0" && v != "0e0"),
+        "something moved"
+    );
 }
 
 #[tokio::test]
@@ -200,6 +221,9 @@ async fn realtime_servo_clock_runs_at_the_configured_rate() {
     let n1 = c.value("SIM CYCLES").await;
     let rate = (n1 - n0) / t0.elapsed().as_secs_f64();
     let want = 8_388_608.0 / 3_713_992.0 * 1000.0;
-    assert!((rate / want - 1.0).abs() < 0.01, "{rate:.1} Hz vs {want:.1} Hz");
+    assert!(
+        (rate / want - 1.0).abs() < 0.01,
+        "{rate:.1} Hz vs {want:.1} Hz"
+    );
     assert_eq!(c.command("SIM STEP 1").await, "\u{7}ERR001\r");
 }
