@@ -3,3 +3,7 @@
 //! It speaks the PMAC Ethernet protocol to a UMAC motion controller, closes
 //! the loop over eight servo drives with the ABSMC+NDO controller in a pinned
 //! real-time thread, and serves operators over a local Unix socket.
+
+pub mod config;
+pub mod logging;
+pub mod safety;

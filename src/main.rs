@@ -1,14 +1,49 @@
-//! The `hcm-gateway` binary: command-line entry point.
+//! The `hcm-gateway` binary: a clap subcommand per job, each dispatching into
+//! its library module.
 
-use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use hcm_gateway::logging::{self, LogFormat};
 
 /// Host-PC daemon of the hybrid conveying mechanism.
 #[derive(Debug, Parser)]
 #[command(name = "hcm-gateway", version, about)]
-struct Cli {}
+struct Cli {
+    /// Log format: auto picks `journal` under systemd (JOURNAL_STREAM set).
+    #[arg(long, global = true, value_enum, default_value = "auto")]
+    log_format: LogFormat,
+    #[command(subcommand)]
+    command: Command,
+}
 
-fn main() {
-    let _cli = Cli::parse();
-    eprintln!("hcm-gateway: no subcommand is built yet; see README.md");
-    std::process::exit(2);
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Validate a configuration file: prints OK, or every problem and exits 1.
+    CheckConfig {
+        /// The TOML file to check.
+        file: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    logging::init(cli.log_format);
+    match cli.command {
+        Command::CheckConfig { file } => check_config(&file),
+    }
+}
+
+fn check_config(file: &std::path::Path) -> ExitCode {
+    match hcm_gateway::config::Config::load(file) {
+        Ok(_) => {
+            println!("{}: OK", file.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("{e}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -1,0 +1,352 @@
+//! The daemon's configuration: TOML read with serde (unknown keys rejected),
+//! then validated as a whole. Every error names the file, the key path and the
+//! rule broken.
+
+mod gains;
+mod validate;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+pub use gains::{
+    AbsmcGains, AbsmcNdoGains, BcGains, ControllerConfig, ControllerKind, Diag, Gains, JOINTS,
+};
+pub use validate::{Violation, MAX_RATE_HZ, MIN_RATE_HZ};
+
+/// Number of servo axes the gateway drives.
+pub const AXES: usize = 8;
+
+/// Why a configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read the configuration: {source}")]
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}:{column}: TOML syntax error: {message}")]
+    Syntax {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{file}: key `{key}`: {message}")]
+    Schema {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
+    #[error("{file}: {}", validate::list(.violations))]
+    Invalid {
+        file: PathBuf,
+        violations: Vec<Violation>,
+    },
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    #[serde(default)]
+    pub umac: UmacConfig,
+    #[serde(default)]
+    pub rt: RtConfig,
+    /// Exactly eight: axes 1–4 sliders l1..l4, 5–6 wheels φ1, φ2, 7–8 travel.
+    pub axes: Vec<AxisConfig>,
+    #[serde(default)]
+    pub safety: SafetyConfig,
+    #[serde(default)]
+    pub operator: OperatorConfig,
+    /// Trajectory name → file (relative paths are relative to the
+    /// configuration file's directory).
+    #[serde(default)]
+    pub trajectories: BTreeMap<String, PathBuf>,
+    #[serde(default)]
+    pub controller: ControllerConfig,
+}
+
+/// How the cyclic data travels each control cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CyclicMode {
+    /// One GETRESPONSE per cycle writing the DACs and reading the feedback.
+    Ascii,
+    /// SETMEM/GETMEM of fixed DPRAM blocks, moved by a PLC on the UMAC.
+    Dpram,
+}
+
+/// The `[umac]` section: the link to the motion controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UmacConfig {
+    /// `IP:port` of the UMAC (or sim-umac).
+    pub address: String,
+    pub connect_timeout_ms: u64,
+    pub cyclic_mode: CyclicMode,
+    /// How long one cyclic exchange may take inside a cycle.
+    pub exchange_deadline_us: u64,
+    /// Consecutive missed exchanges that make a link fault.
+    pub missed_cycle_limit: u32,
+    pub reconnect_backoff_initial_ms: u64,
+    pub reconnect_backoff_max_ms: u64,
+    /// Card IDs (`CID`) the gateway accepts; anything else is refused.
+    pub accepted_cids: Vec<u32>,
+}
+
+impl Default for UmacConfig {
+    fn default() -> Self {
+        Self {
+            address: "127.0.0.1:1025".into(),
+            connect_timeout_ms: 2000,
+            cyclic_mode: CyclicMode::Ascii,
+            exchange_deadline_us: 600,
+            missed_cycle_limit: 3,
+            reconnect_backoff_initial_ms: 100,
+            reconnect_backoff_max_ms: 5000,
+            accepted_cids: vec![602413],
+        }
+    }
+}
+
+/// How the loop is paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Timing {
+    /// Absolute-deadline sleeps on CLOCK_MONOTONIC.
+    Realtime,
+    /// No sleep: each cycle steps an external (simulated) clock.
+    Lockstep,
+}
+
+/// The `[rt]` section: the control loop thread.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtConfig {
+    pub rate_hz: u32,
+    /// CPU core to pin the loop thread to; absent: not pinned.
+    pub core: Option<usize>,
+    /// SCHED_FIFO priority (1–99).
+    pub priority: u8,
+    pub mlockall: bool,
+    pub timing: Timing,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000,
+            core: None,
+            priority: 80,
+            mlockall: true,
+            timing: Timing::Realtime,
+        }
+    }
+}
+
+impl RtConfig {
+    /// The control period.
+    pub fn period(&self) -> Duration {
+        Duration::from_nanos(1_000_000_000 / u64::from(self.rate_hz.max(1)))
+    }
+}
+
+/// What an axis moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AxisKind {
+    /// Ball-screw slider (units: m).
+    Slider,
+    /// Active turnover wheel (units: rad).
+    Wheel,
+    /// Travelling-mechanism carriage (units: m).
+    Travel,
+}
+
+impl AxisKind {
+    /// The kind each of the eight axes must have, in order.
+    pub const LAYOUT: [AxisKind; AXES] = [
+        Self::Slider,
+        Self::Slider,
+        Self::Slider,
+        Self::Slider,
+        Self::Wheel,
+        Self::Wheel,
+        Self::Travel,
+        Self::Travel,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Slider => "slider",
+            Self::Wheel => "wheel",
+            Self::Travel => "travel",
+        }
+    }
+}
+
+/// One `[[axes]]` entry: a servo drive and its UMAC channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisConfig {
+    pub name: String,
+    pub kind: AxisKind,
+    /// UMAC servo channel 1–8 (1–4 on servo IC 2, 5–8 on servo IC 3).
+    pub channel: u8,
+    /// First M-variable of this channel's block (M{base+1} encoder,
+    /// M{base+2} DAC, …); defaults to 100 × channel.
+    #[serde(default)]
+    pub mvar_base: Option<u32>,
+    /// Encoder counts per unit (m or rad); negative reverses the direction.
+    pub counts_per_unit: f64,
+    pub position_min: f64,
+    pub position_max: f64,
+    /// Physical speed limit, units/s.
+    pub max_speed: f64,
+    /// Fatal following error, units.
+    pub following_error_limit: f64,
+    /// Output clamp, volts (DAC range is ±10 V).
+    pub voltage_clamp: f64,
+    /// How long the output may sit at its clamp before it is a fault.
+    pub clamp_time_limit_ms: u64,
+}
+
+impl AxisConfig {
+    /// The first M-variable of the channel's block.
+    pub fn mvar_base(&self) -> u32 {
+        self.mvar_base.unwrap_or(u32::from(self.channel) * 100)
+    }
+}
+
+/// The `[safety]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Time a controlled stop takes to bring the trajectory to rest.
+    pub stop_ramp_ms: u64,
+    /// Consecutive overrun cycles that make a fault.
+    pub overrun_streak_limit: u32,
+    /// An encoder step larger than this × max_speed × period is a fault.
+    pub encoder_jump_factor: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            stop_ramp_ms: 500,
+            overrun_streak_limit: 5,
+            encoder_jump_factor: 3.0,
+        }
+    }
+}
+
+/// The `[operator]` section: the local control socket.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OperatorConfig {
+    pub socket_path: PathBuf,
+    pub max_line_bytes: usize,
+    pub max_clients: usize,
+    /// Highest telemetry rate a subscriber may ask for.
+    pub telemetry_max_hz: f64,
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        Self {
+            socket_path: PathBuf::from("/run/hcm-gateway/hcm-gateway.sock"),
+            max_line_bytes: 65536,
+            max_clients: 16,
+            telemetry_max_hz: 200.0,
+        }
+    }
+}
+
+impl Config {
+    /// Reads, parses and validates a configuration file. Trajectory paths are
+    /// resolved against the file's directory and must exist.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        let mut config = Self::parse(&text, path)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        for file in config.trajectories.values_mut() {
+            if file.is_relative() {
+                *file = base.join(&*file);
+            }
+        }
+        let mut violations = validate::Violations::default();
+        for (name, file) in &config.trajectories {
+            if !file.is_file() {
+                violations.push(
+                    format!("trajectories.{name}"),
+                    format!("file {} does not exist", file.display()),
+                );
+            }
+        }
+        violations.into_result(path)?;
+        Ok(config)
+    }
+
+    /// Parses and validates configuration text; `file` names it in errors.
+    /// Does not touch the file system.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let de = toml::Deserializer::parse(text).map_err(|e| syntax(text, file, &e))?;
+        let config: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            let inner = e.into_inner();
+            if key == "." {
+                // An error at the top level, e.g. a missing required section.
+                ConfigError::Schema {
+                    file: file.to_path_buf(),
+                    key: "(top level)".into(),
+                    message: inner.message().to_string(),
+                }
+            } else {
+                ConfigError::Schema {
+                    file: file.to_path_buf(),
+                    key,
+                    message: inner.message().to_string(),
+                }
+            }
+        })?;
+        config.validate(file)?;
+        Ok(config)
+    }
+
+    /// Checks every rule and reports every broken one.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let mut v = validate::Violations::default();
+        validate::config(self, &mut v);
+        v.into_result(file)
+    }
+
+    /// The control period.
+    pub fn period(&self) -> Duration {
+        self.rt.period()
+    }
+
+    /// Names of the configured trajectories, sorted.
+    pub fn trajectory_names(&self) -> impl Iterator<Item = &str> {
+        self.trajectories.keys().map(String::as_str)
+    }
+}
+
+fn syntax(text: &str, file: &Path, e: &toml::de::Error) -> ConfigError {
+    let offset = e.span().map(|s| s.start).unwrap_or(0).min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
+    ConfigError::Syntax {
+        file: file.to_path_buf(),
+        line,
+        column,
+        message: e.message().trim().to_string(),
+    }
+}

@@ -1,0 +1,342 @@
+//! The configuration's rules, checked as a whole: every broken rule is
+//! reported with its key path, not just the first.
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::path::Path;
+
+use super::{AxisKind, Config, ConfigError, AXES};
+
+/// Slowest control rate worth running (the mechanism's bandwidth).
+pub const MIN_RATE_HZ: u32 = 100;
+/// Fastest rate one Ethernet round trip per cycle can sustain.
+pub const MAX_RATE_HZ: u32 = 5000;
+/// Unix socket paths are limited by `sun_path` (108 bytes with the NUL).
+const MAX_SOCKET_PATH: usize = 107;
+/// Turbo PMAC M-variables are M0..M8191; an axis block spans base..base+99.
+const MAX_MVAR_BASE: u32 = 8100;
+/// The DAC range.
+const MAX_VOLTS: f64 = 10.0;
+
+/// One broken rule.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Violation {
+    /// Key path, e.g. `axes[3].channel`.
+    pub key: String,
+    /// The rule, in words, with the offending value.
+    pub rule: String,
+}
+
+/// Collects broken rules.
+#[derive(Debug, Default)]
+pub(crate) struct Violations(Vec<Violation>);
+
+impl Violations {
+    pub(crate) fn push(&mut self, key: impl Into<String>, rule: impl Into<String>) {
+        self.0.push(Violation {
+            key: key.into(),
+            rule: rule.into(),
+        });
+    }
+
+    pub(crate) fn into_vec(self) -> Vec<Violation> {
+        self.0
+    }
+
+    pub(crate) fn into_result(self, file: &Path) -> Result<(), ConfigError> {
+        if self.0.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid {
+                file: file.to_path_buf(),
+                violations: self.0,
+            })
+        }
+    }
+
+    fn range<T: PartialOrd + std::fmt::Display>(&mut self, key: &str, v: T, lo: T, hi: T) {
+        if !(v >= lo && v <= hi) {
+            self.push(key, format!("must be in {lo}..={hi}, got {v}"));
+        }
+    }
+
+    fn positive(&mut self, key: &str, v: f64) {
+        if !(v.is_finite() && v > 0.0) {
+            self.push(key, format!("must be a finite number > 0, got {v}"));
+        }
+    }
+}
+
+/// Formats violations for `ConfigError::Invalid`'s message.
+pub(crate) fn list(violations: &[Violation]) -> String {
+    let mut s = format!("{} invalid setting(s)", violations.len());
+    for v in violations {
+        s.push_str(&format!("\n  key `{}`: {}", v.key, v.rule));
+    }
+    s
+}
+
+pub(crate) fn config(c: &Config, v: &mut Violations) {
+    umac(c, v);
+    rt(c, v);
+    axes(c, v);
+    safety(c, v);
+    operator(c, v);
+    trajectories(c, v);
+    c.controller.validate(v);
+}
+
+fn umac(c: &Config, v: &mut Violations) {
+    let u = &c.umac;
+    if u.address.parse::<SocketAddr>().is_err() {
+        v.push(
+            "umac.address",
+            format!("must be IP:port, e.g. 127.0.0.1:1025, got {:?}", u.address),
+        );
+    }
+    v.range("umac.connect_timeout_ms", u.connect_timeout_ms, 10, 60_000);
+    v.range("umac.missed_cycle_limit", u.missed_cycle_limit, 1, 100);
+    v.range(
+        "umac.reconnect_backoff_initial_ms",
+        u.reconnect_backoff_initial_ms,
+        10,
+        60_000,
+    );
+    v.range(
+        "umac.reconnect_backoff_max_ms",
+        u.reconnect_backoff_max_ms,
+        10,
+        600_000,
+    );
+    if u.reconnect_backoff_initial_ms > u.reconnect_backoff_max_ms {
+        v.push(
+            "umac.reconnect_backoff_initial_ms",
+            format!(
+                "must not exceed umac.reconnect_backoff_max_ms ({}), got {}",
+                u.reconnect_backoff_max_ms, u.reconnect_backoff_initial_ms
+            ),
+        );
+    }
+    let period_us = c.period().as_micros() as u64;
+    if u.exchange_deadline_us == 0 || u.exchange_deadline_us >= period_us {
+        v.push(
+            "umac.exchange_deadline_us",
+            format!(
+                "must be > 0 and shorter than the control period ({period_us} µs at rt.rate_hz = {}), got {}",
+                c.rt.rate_hz, u.exchange_deadline_us
+            ),
+        );
+    }
+    if u.accepted_cids.is_empty() {
+        v.push(
+            "umac.accepted_cids",
+            "must list at least one card ID (602413 = Turbo PMAC2)",
+        );
+    }
+}
+
+fn rt(c: &Config, v: &mut Violations) {
+    let rate = c.rt.rate_hz;
+    if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate) {
+        v.push(
+            "rt.rate_hz",
+            format!(
+                "must be in {MIN_RATE_HZ}..={MAX_RATE_HZ} Hz (one UMAC round trip per cycle), got {rate}"
+            ),
+        );
+    }
+    v.range("rt.priority", c.rt.priority, 1, 99);
+    if let Some(core) = c.rt.core {
+        v.range("rt.core", core, 0, 1023);
+    }
+}
+
+fn axes(c: &Config, v: &mut Violations) {
+    if c.axes.len() != AXES {
+        v.push(
+            "axes",
+            format!(
+                "must have exactly {AXES} entries (sliders l1..l4, wheels φ1 φ2, travel 1 2), got {}",
+                c.axes.len()
+            ),
+        );
+    }
+    let mut names: HashMap<&str, usize> = HashMap::new();
+    let mut channels: HashMap<u8, usize> = HashMap::new();
+    let mut bases: HashMap<u32, usize> = HashMap::new();
+    let period = c.period().as_secs_f64();
+    for (i, a) in c.axes.iter().enumerate() {
+        let key = |k: &str| format!("axes[{i}].{k}");
+        if a.name.trim().is_empty() {
+            v.push(key("name"), "must not be empty");
+        } else if let Some(first) = names.insert(a.name.as_str(), i) {
+            v.push(
+                key("name"),
+                format!("{:?} is already the name of axes[{first}]", a.name),
+            );
+        }
+        if let Some(expected) = AxisKind::LAYOUT.get(i) {
+            if a.kind != *expected {
+                v.push(
+                    key("kind"),
+                    format!(
+                        "axis {} must be a {} (axes 1–4 sliders, 5–6 wheels, 7–8 travel), got {}",
+                        i + 1,
+                        expected.name(),
+                        a.kind.name()
+                    ),
+                );
+            }
+        }
+        if !(1..=AXES as u8).contains(&a.channel) {
+            v.push(
+                key("channel"),
+                format!("must be a UMAC servo channel 1..=8, got {}", a.channel),
+            );
+        } else if let Some(first) = channels.insert(a.channel, i) {
+            v.push(
+                key("channel"),
+                format!("channel {} is already used by axes[{first}]", a.channel),
+            );
+        }
+        let base = a.mvar_base();
+        if base == 0 || base % 100 != 0 || base > MAX_MVAR_BASE {
+            v.push(
+                key("mvar_base"),
+                format!("must be a multiple of 100 in 100..={MAX_MVAR_BASE}, got {base}"),
+            );
+        } else if let Some(first) = bases.insert(base, i) {
+            v.push(
+                key("mvar_base"),
+                format!("M{base}..M{} are already used by axes[{first}]", base + 99),
+            );
+        }
+        if !(a.counts_per_unit.is_finite() && a.counts_per_unit != 0.0) {
+            v.push(
+                key("counts_per_unit"),
+                format!(
+                    "must be a finite, non-zero number, got {}",
+                    a.counts_per_unit
+                ),
+            );
+        }
+        if !(a.position_min.is_finite() && a.position_max.is_finite())
+            || a.position_min >= a.position_max
+        {
+            v.push(
+                key("position_min"),
+                format!(
+                    "must be finite and below position_max ({}), got {}",
+                    a.position_max, a.position_min
+                ),
+            );
+        }
+        v.positive(&key("max_speed"), a.max_speed);
+        v.positive(&key("following_error_limit"), a.following_error_limit);
+        if !(a.voltage_clamp > 0.0 && a.voltage_clamp <= MAX_VOLTS) {
+            v.push(
+                key("voltage_clamp"),
+                format!("must be in (0, {MAX_VOLTS}] V, got {}", a.voltage_clamp),
+            );
+        }
+        let period_ms = (period * 1000.0).ceil() as u64;
+        if a.clamp_time_limit_ms < period_ms.max(1) || a.clamp_time_limit_ms > 60_000 {
+            v.push(
+                key("clamp_time_limit_ms"),
+                format!(
+                    "must be in {}..=60000 ms (at least one control period), got {}",
+                    period_ms.max(1),
+                    a.clamp_time_limit_ms
+                ),
+            );
+        }
+        // The encoder must resolve a step at full speed: at least one count
+        // per cycle, and a 24-bit counter must not wrap more than half a turn
+        // in one cycle (the unwrap would be ambiguous).
+        let counts_per_cycle = (a.max_speed * period * a.counts_per_unit).abs();
+        if counts_per_cycle.is_finite() && counts_per_cycle >= f64::from(1u32 << 22) {
+            v.push(
+                key("max_speed"),
+                format!(
+                    "at {} units/s the encoder moves {counts_per_cycle:.0} counts per cycle, more than the 24-bit unwrap allows (4194304)",
+                    a.max_speed
+                ),
+            );
+        }
+    }
+}
+
+fn safety(c: &Config, v: &mut Violations) {
+    let s = &c.safety;
+    v.range("safety.stop_ramp_ms", s.stop_ramp_ms, 10, 10_000);
+    v.range(
+        "safety.overrun_streak_limit",
+        s.overrun_streak_limit,
+        1,
+        1000,
+    );
+    if !(s.encoder_jump_factor.is_finite() && s.encoder_jump_factor > 1.0) {
+        v.push(
+            "safety.encoder_jump_factor",
+            format!(
+                "must be a finite number > 1 (a multiple of max_speed), got {}",
+                s.encoder_jump_factor
+            ),
+        );
+    }
+}
+
+fn operator(c: &Config, v: &mut Violations) {
+    let o = &c.operator;
+    let path = o.socket_path.as_os_str().len();
+    if !o.socket_path.is_absolute() || o.socket_path.file_name().is_none() {
+        v.push(
+            "operator.socket_path",
+            format!(
+                "must be an absolute path to a file, got {}",
+                o.socket_path.display()
+            ),
+        );
+    } else if path > MAX_SOCKET_PATH {
+        v.push(
+            "operator.socket_path",
+            format!("must be at most {MAX_SOCKET_PATH} bytes (sun_path), got {path}"),
+        );
+    }
+    v.range(
+        "operator.max_line_bytes",
+        o.max_line_bytes,
+        256,
+        16 * 1024 * 1024,
+    );
+    v.range("operator.max_clients", o.max_clients, 1, 1024);
+    let rate = f64::from(c.rt.rate_hz);
+    if !(o.telemetry_max_hz.is_finite() && o.telemetry_max_hz > 0.0 && o.telemetry_max_hz <= rate) {
+        v.push(
+            "operator.telemetry_max_hz",
+            format!(
+                "must be > 0 and at most rt.rate_hz ({rate}), got {}",
+                o.telemetry_max_hz
+            ),
+        );
+    }
+}
+
+fn trajectories(c: &Config, v: &mut Violations) {
+    for (name, file) in &c.trajectories {
+        let key = format!("trajectories.{name}");
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
+        {
+            v.push(
+                key.clone(),
+                "a trajectory name may use only letters, digits, '-' and '_'",
+            );
+        }
+        if file.as_os_str().is_empty() {
+            v.push(key, "must name a file");
+        }
+    }
+}
