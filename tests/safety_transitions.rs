@@ -1,0 +1,520 @@
+//! The safety state machine: every state × every event, every fault cause
+//! with its reason text and the stop it calls for.
+
+use std::time::Duration;
+
+use hcm_gateway::config::AXES;
+use hcm_gateway::safety::{
+    Action, AxisLimits, AxisSet, Event, FaultCause, Feedback, LimitSide, Outputs, Refusal, Safety,
+    SafetyParams, State, StopKind,
+};
+
+const MS: Duration = Duration::from_millis(1);
+
+fn params() -> SafetyParams {
+    SafetyParams {
+        axes: [AxisLimits {
+            max_speed: 0.2,
+            following_error_limit: 0.005,
+            voltage_clamp: 10.0,
+            clamp_time_limit: Duration::from_millis(50),
+        }; AXES],
+        period: MS,
+        stop_ramp: Duration::from_millis(100),
+        overrun_streak_limit: 5,
+        missed_cycle_limit: 3,
+        encoder_jump_factor: 3.0,
+    }
+}
+
+/// A machine in `state`, reached through the events an operator would send.
+fn in_state(state: State) -> Safety {
+    let mut s = Safety::new(params());
+    let path: &[Event] = match state {
+        State::Disconnected => &[],
+        State::Idle => &[Event::LinkUp],
+        State::Enabled => &[Event::LinkUp, Event::Enable],
+        State::Running => &[Event::LinkUp, Event::Enable, Event::Run],
+        State::Stopping => &[Event::LinkUp, Event::Enable, Event::Run, Event::Stop],
+        State::Fault => &[Event::LinkUp, Event::EStop],
+    };
+    for e in path {
+        s.handle(*e, Duration::ZERO).unwrap();
+    }
+    assert_eq!(s.state(), state);
+    s
+}
+
+#[derive(Debug)]
+enum Expect {
+    To(State),
+    Refused(fn(&Refusal) -> bool),
+}
+use Expect::{Refused, To};
+
+fn not_connected(r: &Refusal) -> bool {
+    *r == Refusal::NotConnected
+}
+fn not_enabled(r: &Refusal) -> bool {
+    *r == Refusal::NotEnabled
+}
+fn in_motion(r: &Refusal) -> bool {
+    *r == Refusal::InMotion
+}
+fn faulted(r: &Refusal) -> bool {
+    matches!(r, Refusal::Faulted(FaultCause::EmergencyStop))
+}
+
+fn expected(state: State, event: Event) -> Expect {
+    use Event as E;
+    use State as S;
+    match (state, event) {
+        (_, E::EStop) => To(S::Fault),
+        (S::Disconnected, E::LinkUp) => To(S::Idle),
+        (S::Disconnected, E::Enable | E::Run) => Refused(not_connected),
+        (S::Disconnected, _) => To(S::Disconnected),
+        (S::Idle, E::LinkDown) => To(S::Disconnected),
+        (S::Idle, E::Enable) => To(S::Enabled),
+        (S::Idle, E::Run) => Refused(not_enabled),
+        (S::Idle, _) => To(S::Idle),
+        (S::Enabled, E::LinkDown) => To(S::Fault),
+        (S::Enabled, E::Disable) => To(S::Idle),
+        (S::Enabled, E::Run) => To(S::Running),
+        (S::Enabled, _) => To(S::Enabled),
+        (S::Running | S::Stopping, E::LinkDown) => To(S::Fault),
+        (S::Running | S::Stopping, E::Disable | E::Run) => Refused(in_motion),
+        (S::Running | S::Stopping, E::TrajectoryDone) => To(S::Enabled),
+        (S::Running, E::Stop) => To(S::Stopping),
+        (S::Running, _) => To(S::Running),
+        (S::Stopping, _) => To(S::Stopping),
+        (S::Fault, E::Enable | E::Run) => Refused(faulted),
+        (S::Fault, E::Reset) => To(S::Idle),
+        (S::Fault, _) => To(S::Fault),
+    }
+}
+
+#[test]
+fn every_state_times_every_event() {
+    let mut checked = 0;
+    for state in State::ALL {
+        for event in Event::ALL {
+            let mut s = in_state(state);
+            let got = s.handle(event, Duration::from_millis(10));
+            match (expected(state, event), got) {
+                (To(want), Ok(next)) => {
+                    assert_eq!(next, want, "{state:?} + {event:?}");
+                    assert_eq!(s.state(), want, "{state:?} + {event:?}");
+                }
+                (Refused(ok), Err(r)) => {
+                    assert!(ok(&r), "{state:?} + {event:?}: unexpected refusal {r:?}");
+                    assert_eq!(s.state(), state, "a refusal must not change the state");
+                    assert!(!r.to_string().is_empty());
+                }
+                (want, got) => panic!("{state:?} + {event:?}: expected {want:?}, got {got:?}"),
+            }
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 6 * 9);
+}
+
+#[test]
+fn link_loss_in_motion_latches_link_lost_and_cuts_outputs() {
+    for state in [State::Enabled, State::Running, State::Stopping] {
+        let mut s = in_state(state);
+        s.handle(Event::LinkDown, MS).unwrap();
+        assert_eq!(s.fault(), Some(FaultCause::LinkLost));
+        let v = s.check(&Feedback::default(), &Outputs::default(), 2 * MS);
+        assert_eq!(v.action, Action::Off);
+        // The link returning does not clear the fault or resume motion.
+        s.handle(Event::LinkUp, 3 * MS).unwrap();
+        assert_eq!(s.state(), State::Fault);
+        assert_eq!(
+            s.handle(Event::Enable, 4 * MS),
+            Err(Refusal::Faulted(FaultCause::LinkLost))
+        );
+        assert_eq!(s.handle(Event::Reset, 5 * MS), Ok(State::Idle));
+    }
+}
+
+#[test]
+fn reset_without_link_goes_to_disconnected() {
+    let mut s = in_state(State::Running);
+    s.handle(Event::LinkDown, MS).unwrap();
+    assert_eq!(s.handle(Event::Reset, 2 * MS), Ok(State::Disconnected));
+}
+
+/// Feeds `n` quiet cycles (at rest, on target) from `start`, returning the
+/// last verdict's time.
+fn quiet_cycles(s: &mut Safety, start: Duration, n: u32) -> Duration {
+    let mut t = start;
+    for _ in 0..n {
+        t += MS;
+        let v = s.check(&Feedback::default(), &Outputs::default(), t);
+        assert!(v.raised.is_none(), "{v:?}");
+    }
+    t
+}
+
+#[test]
+fn controlled_stop_ramps_the_speed_down_then_holds() {
+    let mut s = in_state(State::Running);
+    let t = quiet_cycles(&mut s, Duration::ZERO, 3);
+    s.handle(Event::Stop, t).unwrap();
+    let mut last = 1.0;
+    let mut t = t;
+    let mut ramp_cycles = 0;
+    loop {
+        t += MS;
+        let v = s.check(&Feedback::default(), &Outputs::default(), t);
+        match v.action {
+            Action::Ramp { speed_scale } => {
+                assert!(speed_scale < last && speed_scale > 0.0);
+                last = speed_scale;
+                ramp_cycles += 1;
+                assert_eq!(v.state, State::Stopping);
+            }
+            Action::Hold => {
+                assert_eq!(v.state, State::Enabled);
+                break;
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    assert_eq!(ramp_cycles, 99, "a 100 ms ramp at 1 kHz");
+}
+
+/// Runs one check in Running with a modified feedback/output and returns the
+/// verdict.
+fn fault_case(
+    edit: impl Fn(&mut Feedback, &mut Outputs),
+) -> (Safety, hcm_gateway::safety::Verdict) {
+    let mut s = in_state(State::Running);
+    let t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let mut fb = Feedback::default();
+    let mut out = Outputs::default();
+    edit(&mut fb, &mut out);
+    let v = s.check(&fb, &out, t + MS);
+    (s, v)
+}
+
+#[test]
+fn limit_switch_cuts_that_axis_at_once_and_ramps_the_others() {
+    let (s, v) = fault_case(|fb, out| {
+        fb.limit_plus.insert(2);
+        out.voltage = [3.0; AXES];
+    });
+    let cause = FaultCause::LimitSwitch {
+        axis: 2,
+        side: LimitSide::Plus,
+    };
+    assert_eq!(v.raised, Some(cause));
+    assert_eq!(s.state(), State::Fault);
+    assert_eq!(cause.stop_kind(), StopKind::Controlled);
+    assert!(matches!(v.action, Action::Ramp { .. }), "{v:?}");
+    let mut volts = [3.0; AXES];
+    v.apply(&mut volts);
+    assert_eq!(volts[2], 0.0, "the tripped axis is zero in the same cycle");
+    assert_eq!(volts[1], 3.0);
+    assert_eq!(cause.to_string(), "axis 3: + limit switch tripped");
+    let minus = FaultCause::LimitSwitch {
+        axis: 0,
+        side: LimitSide::Minus,
+    };
+    assert_eq!(minus.to_string(), "axis 1: − limit switch tripped");
+}
+
+#[test]
+fn fault_ramp_finishes_with_amplifiers_off() {
+    let (mut s, _) = fault_case(|fb, _| fb.amp_fault.insert(5));
+    let mut t = Duration::from_millis(3);
+    let mut fb = Feedback::default();
+    fb.amp_fault.insert(5);
+    let mut saw_ramp = false;
+    for _ in 0..200 {
+        t += MS;
+        let v = s.check(&fb, &Outputs::default(), t);
+        assert!(v.raised.is_none(), "raised is only reported once");
+        match v.action {
+            Action::Ramp { .. } => saw_ramp = true,
+            Action::Off => break,
+            other => panic!("{other:?}"),
+        }
+    }
+    assert!(saw_ramp);
+    assert!(!s.check(&fb, &Outputs::default(), t + MS).amplifiers_on());
+    assert_eq!(s.fault(), Some(FaultCause::AmplifierFault { axis: 5 }));
+    assert_eq!(
+        FaultCause::AmplifierFault { axis: 5 }.to_string(),
+        "axis 6: amplifier reports a fault"
+    );
+    // Reset works, but enable is refused while the drive still reports it.
+    assert_eq!(s.handle(Event::Reset, t), Ok(State::Idle));
+    assert_eq!(
+        s.handle(Event::Enable, t),
+        Err(Refusal::AmplifierFaultActive { axis: 5 })
+    );
+}
+
+#[test]
+fn link_loss_during_a_fault_ramp_cuts_at_once() {
+    let (mut s, v) = fault_case(|fb, _| fb.limit_minus.insert(0));
+    assert!(matches!(v.action, Action::Ramp { .. }));
+    s.handle(Event::LinkDown, Duration::from_millis(4)).unwrap();
+    let v = s.check(
+        &Feedback::default(),
+        &Outputs::default(),
+        Duration::from_millis(5),
+    );
+    assert_eq!(v.action, Action::Off);
+    assert_eq!(
+        s.fault(),
+        Some(FaultCause::LimitSwitch {
+            axis: 0,
+            side: LimitSide::Minus
+        })
+    );
+}
+
+#[test]
+fn following_error_is_an_immediate_stop() {
+    let (s, v) = fault_case(|_, out| out.desired[4] = 0.0051);
+    match v.raised {
+        Some(FaultCause::FollowingError {
+            axis: 4,
+            limit,
+            error,
+        }) => {
+            assert_eq!(limit, 0.005);
+            assert!((error - 0.0051).abs() < 1e-12);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(v.action, Action::Off);
+    assert_eq!(
+        s.fault().unwrap().to_string(),
+        "axis 5: following error 0.005100 exceeds its limit 0.005"
+    );
+    let (_, v) = fault_case(|_, out| out.desired[4] = 0.0049);
+    assert_eq!(v.raised, None);
+}
+
+#[test]
+fn encoder_jump_beyond_physical_speed_is_an_immediate_stop() {
+    // 3 × 0.2 m/s × 1 ms = 0.6 mm per cycle is the most an axis can move.
+    let (_, v) = fault_case(|fb, out| {
+        fb.position[7] = 0.0005;
+        out.desired[7] = 0.0005;
+    });
+    assert_eq!(v.raised, None, "0.5 mm in one cycle is physically possible");
+    let (s, v) = fault_case(|fb, out| {
+        fb.position[7] = 0.0007;
+        out.desired[7] = 0.0007;
+    });
+    assert!(
+        matches!(v.raised, Some(FaultCause::EncoderJump { axis: 7, .. })),
+        "{v:?}"
+    );
+    assert_eq!(v.action, Action::Off);
+    assert!(s
+        .fault()
+        .unwrap()
+        .to_string()
+        .starts_with("axis 8: encoder jumped 0.000700 in one cycle, more than the physical speed allows (0.000600)"));
+}
+
+#[test]
+fn encoder_jump_is_caught_while_idle_too() {
+    let mut s = in_state(State::Idle);
+    s.check(&Feedback::default(), &Outputs::default(), MS);
+    let mut fb = Feedback::default();
+    fb.position[0] = 1.0;
+    let v = s.check(&fb, &Outputs::default(), 2 * MS);
+    assert!(matches!(
+        v.raised,
+        Some(FaultCause::EncoderJump { axis: 0, .. })
+    ));
+    assert_eq!(v.action, Action::Off);
+}
+
+#[test]
+fn missed_cycles_reaching_the_limit_are_a_link_fault() {
+    let mut s = in_state(State::Running);
+    let t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    for missed in 1..=2 {
+        let fb = Feedback {
+            missed_cycles: missed,
+            ..Feedback::default()
+        };
+        let v = s.check(&fb, &Outputs::default(), t + missed * MS);
+        assert_eq!(v.raised, None, "{missed} missed cycles are tolerated");
+    }
+    let fb = Feedback {
+        missed_cycles: 3,
+        ..Feedback::default()
+    };
+    let v = s.check(&fb, &Outputs::default(), t + 3 * MS);
+    let cause = FaultCause::LinkMissedCycles {
+        missed: 3,
+        limit: 3,
+    };
+    assert_eq!(v.raised, Some(cause));
+    assert_eq!(v.action, Action::Off);
+    assert_eq!(
+        cause.to_string(),
+        "link to the UMAC: 3 consecutive cycles missed (limit 3)"
+    );
+    assert_eq!(FaultCause::LinkLost.to_string(), "link to the UMAC lost");
+}
+
+#[test]
+fn stale_feedback_is_not_judged() {
+    // While an exchange is missed, the old positions are not checked for
+    // jumps or switches (they are not new information).
+    let mut s = in_state(State::Running);
+    let t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let mut fb = Feedback {
+        missed_cycles: 1,
+        ..Feedback::default()
+    };
+    fb.limit_plus.insert(1);
+    fb.position[1] = 5.0;
+    let v = s.check(&fb, &Outputs::default(), t + MS);
+    assert_eq!(v.raised, None);
+}
+
+#[test]
+fn overrun_streak_is_a_controlled_stop() {
+    let (_, v) = fault_case(|fb, _| fb.overrun_streak = 4);
+    assert_eq!(v.raised, None);
+    let (_, v) = fault_case(|fb, _| fb.overrun_streak = 5);
+    let cause = FaultCause::OverrunStreak {
+        streak: 5,
+        limit: 5,
+    };
+    assert_eq!(v.raised, Some(cause));
+    assert!(matches!(v.action, Action::Ramp { .. }));
+    assert_eq!(
+        cause.to_string(),
+        "control loop overran its period 5 cycles in a row (limit 5)"
+    );
+}
+
+#[test]
+fn voltage_held_at_its_clamp_too_long() {
+    let mut s = in_state(State::Running);
+    let mut out = Outputs::default();
+    out.voltage[3] = -10.0;
+    let mut t = Duration::ZERO;
+    let mut raised = None;
+    for cycle in 0..100 {
+        t += MS;
+        // Leaving the clamp once restarts the timer.
+        out.voltage[3] = if cycle == 20 { -9.0 } else { -10.0 };
+        let v = s.check(&Feedback::default(), &out, t);
+        if v.raised.is_some() {
+            raised = v.raised.map(|c| (c, cycle));
+            break;
+        }
+    }
+    let (cause, cycle) = raised.expect("clamp fault");
+    assert_eq!(cycle, 71, "50 ms after the clamp resumed at cycle 21");
+    assert!(matches!(cause, FaultCause::VoltageClamp { axis: 3, .. }));
+    assert_eq!(
+        cause.to_string(),
+        "axis 4: output held at its voltage clamp for 50 ms (limit 50 ms)"
+    );
+    assert_eq!(cause.stop_kind(), StopKind::Controlled);
+}
+
+#[test]
+fn emergency_stop_reason_and_kind() {
+    let mut s = in_state(State::Running);
+    s.handle(Event::EStop, MS).unwrap();
+    let v = s.check(&Feedback::default(), &Outputs::default(), 2 * MS);
+    assert_eq!(v.action, Action::Off);
+    assert_eq!(
+        s.fault().unwrap().to_string(),
+        "emergency stop requested by an operator"
+    );
+}
+
+#[test]
+fn enable_is_refused_while_a_limit_switch_is_active() {
+    let mut s = in_state(State::Idle);
+    let mut fb = Feedback::default();
+    fb.limit_minus.insert(6);
+    let v = s.check(&fb, &Outputs::default(), MS);
+    assert_eq!(v.raised, None, "a switch while idle is not a fault");
+    let r = s.handle(Event::Enable, MS).unwrap_err();
+    assert_eq!(
+        r,
+        Refusal::LimitActive {
+            axis: 6,
+            side: LimitSide::Minus
+        }
+    );
+    assert!(r.to_string().starts_with("axis 7 is on its − limit switch"));
+    s.check(&Feedback::default(), &Outputs::default(), 2 * MS);
+    assert_eq!(s.handle(Event::Enable, 2 * MS), Ok(State::Enabled));
+}
+
+#[test]
+fn every_fault_cause_has_a_code_and_reason() {
+    let causes = [
+        FaultCause::LimitSwitch {
+            axis: 0,
+            side: LimitSide::Plus,
+        },
+        FaultCause::FollowingError {
+            axis: 0,
+            error: 1.0,
+            limit: 0.5,
+        },
+        FaultCause::EncoderJump {
+            axis: 0,
+            step: 1.0,
+            max: 0.5,
+        },
+        FaultCause::AmplifierFault { axis: 0 },
+        FaultCause::LinkMissedCycles {
+            missed: 3,
+            limit: 3,
+        },
+        FaultCause::LinkLost,
+        FaultCause::OverrunStreak {
+            streak: 5,
+            limit: 5,
+        },
+        FaultCause::VoltageClamp {
+            axis: 0,
+            held: MS,
+            limit: MS,
+        },
+        FaultCause::EmergencyStop,
+    ];
+    let mut codes: Vec<&str> = causes.iter().map(|c| c.code()).collect();
+    codes.sort();
+    codes.dedup();
+    assert_eq!(codes.len(), causes.len());
+    for c in causes {
+        assert!(c.to_string().len() > 10, "{c:?}");
+    }
+}
+
+#[test]
+fn guards_for_controller_gains_and_passthrough() {
+    let idle = in_state(State::Idle);
+    assert!(idle.may_change_controller().is_ok());
+    assert!(idle.may_change_gains().is_ok());
+    assert!(idle.may_passthrough().is_ok());
+    let enabled = in_state(State::Enabled);
+    assert_eq!(enabled.may_change_controller(), Err(Refusal::InMotion));
+    assert!(enabled.may_change_gains().is_ok());
+    assert_eq!(enabled.may_passthrough(), Err(Refusal::InMotion));
+    let running = in_state(State::Running);
+    assert_eq!(running.may_change_gains(), Err(Refusal::InMotion));
+    let disc = in_state(State::Disconnected);
+    assert_eq!(disc.may_passthrough(), Err(Refusal::NotConnected));
+    let _ = AxisSet::ALL;
+}
