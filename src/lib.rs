@@ -6,4 +6,5 @@
 
 pub mod config;
 pub mod logging;
+pub mod rt;
 pub mod safety;
