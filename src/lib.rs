@@ -6,5 +6,6 @@
 
 pub mod config;
 pub mod logging;
+pub mod operator;
 pub mod rt;
 pub mod safety;

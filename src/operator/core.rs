@@ -1,0 +1,128 @@
+//! The boundary between the operator socket and the daemon core: typed
+//! calls, typed refusals, and a channel that serialises calls from every
+//! client into the one core.
+
+use serde_json::Value;
+use tokio::sync::{mpsc, oneshot};
+
+use super::rpc::{self, RpcError};
+use crate::config::{ControllerKind, Gains};
+use crate::safety::State;
+
+/// One operator request, parsed and validated.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Call {
+    Status,
+    Enable,
+    Disable,
+    Run {
+        trajectory: String,
+    },
+    Stop,
+    EStop,
+    Reset,
+    ControllerSet {
+        controller: ControllerKind,
+    },
+    /// `None`: the active controller's gains.
+    GainsGet {
+        controller: Option<ControllerKind>,
+    },
+    GainsSet {
+        gains: Gains,
+    },
+    Stats,
+    PmacCommand {
+        command: String,
+    },
+}
+
+/// Why the core did not carry out a call.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CallError {
+    #[error("refused while {state}: {reason}")]
+    Refused { state: State, reason: String },
+    #[error("no trajectory named {name:?} in the configuration (available: {})", available.join(", "))]
+    UnknownTrajectory {
+        name: String,
+        available: Vec<String>,
+    },
+    #[error("{0}")]
+    InvalidParams(String),
+    #[error("UMAC: {0}")]
+    Link(String),
+    #[error("the daemon core is not answering (shutting down?)")]
+    Unavailable,
+}
+
+impl CallError {
+    /// A refusal by the safety state machine.
+    pub fn refused(state: State, refusal: &crate::safety::Refusal) -> Self {
+        Self::Refused {
+            state,
+            reason: refusal.to_string(),
+        }
+    }
+
+    /// The JSON-RPC error for this refusal.
+    pub fn to_rpc(&self) -> RpcError {
+        let message = self.to_string();
+        match self {
+            Self::Refused { state, reason } => RpcError::new(rpc::REFUSED_IN_STATE, message)
+                .with_data(serde_json::json!({ "state": state.name(), "reason": reason })),
+            Self::UnknownTrajectory { available, .. } => {
+                RpcError::new(rpc::UNKNOWN_TRAJECTORY, message)
+                    .with_data(serde_json::json!({ "available": available }))
+            }
+            Self::InvalidParams(_) => RpcError::invalid_params(message),
+            Self::Link(_) => RpcError::new(rpc::LINK_ERROR, message),
+            Self::Unavailable => RpcError::new(rpc::CORE_UNAVAILABLE, message),
+        }
+    }
+}
+
+/// The daemon core as the socket sees it. Calls arrive one at a time.
+pub trait Core: Send + 'static {
+    fn call(&mut self, call: Call) -> Result<Value, CallError>;
+}
+
+type Reply = oneshot::Sender<Result<Value, CallError>>;
+
+/// A cloneable handle that sends calls to the core.
+#[derive(Debug, Clone)]
+pub struct CoreHandle {
+    tx: mpsc::Sender<(Call, Reply)>,
+}
+
+impl CoreHandle {
+    /// A handle and the receiving end, for a core driven by its owner.
+    pub fn channel(capacity: usize) -> (Self, mpsc::Receiver<(Call, Reply)>) {
+        let (tx, rx) = mpsc::channel(capacity.max(1));
+        (Self { tx }, rx)
+    }
+
+    /// Sends a call and waits for the core's answer.
+    pub async fn call(&self, call: Call) -> Result<Value, CallError> {
+        let (reply_tx, reply_rx) = oneshot::channel();
+        self.tx
+            .send((call, reply_tx))
+            .await
+            .map_err(|_| CallError::Unavailable)?;
+        reply_rx.await.unwrap_or(Err(CallError::Unavailable))
+    }
+}
+
+/// Runs a synchronous core on its own thread (it may block, e.g. waiting
+/// for the UMAC) and returns the handle. The thread ends when every handle
+/// is dropped.
+pub fn spawn_core<C: Core>(mut core: C) -> std::io::Result<CoreHandle> {
+    let (handle, mut rx) = CoreHandle::channel(64);
+    std::thread::Builder::new()
+        .name("operator-core".into())
+        .spawn(move || {
+            while let Some((call, reply)) = rx.blocking_recv() {
+                let _ = reply.send(core.call(call));
+            }
+        })?;
+    Ok(handle)
+}

@@ -1,0 +1,325 @@
+//! The operator socket server: a Unix stream socket (parent directory
+//! created, a stale socket removed, mode 0660), several clients at once up
+//! to a bound, one JSON-RPC object per line with a bounded length, and
+//! telemetry subscriptions. Malformed input gets an error reply and the
+//! server carries on.
+
+use std::future::Future;
+use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde_json::{json, Value};
+use tokio::io::{AsyncWriteExt, BufReader};
+use tokio::net::{UnixListener, UnixStream};
+use tokio::sync::{mpsc, watch, Semaphore};
+use tokio::task::{JoinHandle, JoinSet};
+
+use super::core::CoreHandle;
+use super::lines::{Frame, LineReader};
+use super::methods::{self, Method, METHODS};
+use super::rpc::{self, RpcError};
+use super::telemetry::TelemetryFrame;
+use crate::config::OperatorConfig;
+
+/// Lowest telemetry rate a subscriber may ask for.
+pub const MIN_TELEMETRY_HZ: f64 = 0.1;
+/// Lines queued for one client before notifications are dropped.
+const OUTBOX: usize = 256;
+
+/// Why the socket could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum OperatorError {
+    #[error("operator socket {path}: cannot create its directory: {source}")]
+    CreateDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("operator socket {path} is in use by another running daemon")]
+    InUse { path: PathBuf },
+    #[error("operator socket {path}: a file that is not a socket is in the way; remove it or choose another operator.socket_path")]
+    NotASocket { path: PathBuf },
+    #[error("operator socket {path}: {action}: {source}")]
+    Io {
+        path: PathBuf,
+        action: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// The server's limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServerSettings {
+    pub socket_path: PathBuf,
+    pub max_line_bytes: usize,
+    pub max_clients: usize,
+    pub telemetry_max_hz: f64,
+    pub max_subscriptions: usize,
+}
+
+impl From<&OperatorConfig> for ServerSettings {
+    fn from(c: &OperatorConfig) -> Self {
+        Self {
+            socket_path: c.socket_path.clone(),
+            max_line_bytes: c.max_line_bytes,
+            max_clients: c.max_clients,
+            telemetry_max_hz: c.telemetry_max_hz,
+            max_subscriptions: 4,
+        }
+    }
+}
+
+struct Shared {
+    settings: ServerSettings,
+    core: CoreHandle,
+    telemetry: watch::Receiver<TelemetryFrame>,
+    next_subscription: AtomicU64,
+}
+
+/// A bound operator socket, ready to serve.
+pub struct OperatorServer {
+    listener: UnixListener,
+    shared: Arc<Shared>,
+    clients: Arc<Semaphore>,
+}
+
+impl OperatorServer {
+    /// Prepares the path and binds. Must run inside a tokio runtime.
+    pub fn bind(
+        settings: ServerSettings,
+        core: CoreHandle,
+        telemetry: watch::Receiver<TelemetryFrame>,
+    ) -> Result<Self, OperatorError> {
+        let path = settings.socket_path.clone();
+        let io = |action: &'static str| {
+            let path = path.clone();
+            move |source| OperatorError::Io {
+                path,
+                action,
+                source,
+            }
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| OperatorError::CreateDir {
+                path: path.clone(),
+                source,
+            })?;
+        }
+        if let Ok(meta) = std::fs::symlink_metadata(&path) {
+            if !meta.file_type().is_socket() {
+                return Err(OperatorError::NotASocket { path });
+            }
+            if std::os::unix::net::UnixStream::connect(&path).is_ok() {
+                return Err(OperatorError::InUse { path });
+            }
+            tracing::info!(path = %path.display(), "removing stale operator socket");
+            std::fs::remove_file(&path).map_err(io("remove the stale socket"))?;
+        }
+        let listener = UnixListener::bind(&path).map_err(io("bind"))?;
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o660))
+            .map_err(io("set mode 0660"))?;
+        let clients = Arc::new(Semaphore::new(settings.max_clients));
+        Ok(Self {
+            listener,
+            shared: Arc::new(Shared {
+                settings,
+                core,
+                telemetry,
+                next_subscription: AtomicU64::new(1),
+            }),
+            clients,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.shared.settings.socket_path
+    }
+
+    /// Accepts clients until `shutdown` completes, then closes every
+    /// connection and removes the socket file.
+    pub async fn serve(self, shutdown: impl Future<Output = ()>) {
+        let mut connections = JoinSet::new();
+        tokio::pin!(shutdown);
+        loop {
+            tokio::select! {
+                _ = &mut shutdown => break,
+                accepted = self.listener.accept() => match accepted {
+                    Ok((stream, _)) => {
+                        let shared = self.shared.clone();
+                        match self.clients.clone().try_acquire_owned() {
+                            Ok(permit) => {
+                                connections.spawn(async move {
+                                    connection(stream, shared).await;
+                                    drop(permit);
+                                });
+                            }
+                            Err(_) => {
+                                connections.spawn(refuse(stream, shared.settings.max_clients));
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        tracing::warn!("operator socket accept failed: {e}");
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                    }
+                },
+                Some(_) = connections.join_next(), if !connections.is_empty() => {}
+            }
+        }
+        connections.abort_all();
+        let _ = std::fs::remove_file(self.path());
+    }
+}
+
+/// Tells a client over the limit why, and closes.
+async fn refuse(mut stream: UnixStream, max: usize) {
+    let e = RpcError::new(
+        rpc::TOO_MANY_CLIENTS,
+        format!("too many clients: the server serves at most {max} at once; try again later"),
+    );
+    let line = rpc::error(&Value::Null, &e) + "\n";
+    let _ = tokio::time::timeout(Duration::from_secs(1), stream.write_all(line.as_bytes())).await;
+}
+
+async fn connection(stream: UnixStream, shared: Arc<Shared>) {
+    let (read, mut write) = stream.into_split();
+    let (tx, mut rx) = mpsc::channel::<String>(OUTBOX);
+    let mut writer = tokio::spawn(async move {
+        while let Some(mut line) = rx.recv().await {
+            line.push('\n');
+            if write.write_all(line.as_bytes()).await.is_err() {
+                break;
+            }
+        }
+    });
+    let max = shared.settings.max_line_bytes;
+    let mut lines = LineReader::new(BufReader::new(read), max);
+    let mut subscriptions: Vec<(u64, JoinHandle<()>)> = Vec::new();
+    loop {
+        let parsed = match lines.next().await {
+            Ok(Some(Frame::Overlong)) => Err(rpc::Malformed {
+                id: Value::Null,
+                error: RpcError::new(
+                    rpc::INVALID_REQUEST,
+                    format!("invalid request: line longer than {max} bytes; discarded"),
+                ),
+            }),
+            Ok(Some(Frame::Line(bytes))) if bytes.iter().all(u8::is_ascii_whitespace) => continue,
+            Ok(Some(Frame::Line(bytes))) => rpc::parse(bytes),
+            Ok(None) | Err(_) => break,
+        };
+        let reply = match parsed {
+            Err(m) => Some(rpc::error(&m.id, &m.error)),
+            Ok(request) => {
+                let outcome = dispatch(
+                    &shared,
+                    &tx,
+                    &mut subscriptions,
+                    request.method,
+                    request.params,
+                )
+                .await;
+                request.id.map(|id| match outcome {
+                    Ok(result) => rpc::result(&id, result),
+                    Err(e) => rpc::error(&id, &e),
+                })
+            }
+        };
+        if let Some(line) = reply {
+            if tx.send(line).await.is_err() {
+                break;
+            }
+        }
+    }
+    for (_, task) in subscriptions {
+        task.abort();
+    }
+    drop(tx);
+    // Flush what is queued, but never wait long on a client that stopped reading.
+    if tokio::time::timeout(Duration::from_secs(1), &mut writer)
+        .await
+        .is_err()
+    {
+        writer.abort();
+    }
+}
+
+async fn dispatch(
+    shared: &Arc<Shared>,
+    tx: &mpsc::Sender<String>,
+    subscriptions: &mut Vec<(u64, JoinHandle<()>)>,
+    method: String,
+    params: serde_json::Map<String, Value>,
+) -> Result<Value, RpcError> {
+    match methods::parse(&method, params)? {
+        Method::Core(call) => shared.core.call(call).await.map_err(|e| e.to_rpc()),
+        Method::Methods => Ok(json!(METHODS)),
+        Method::Subscribe { rate_hz } => {
+            let max = shared.settings.telemetry_max_hz;
+            if !(rate_hz.is_finite() && (MIN_TELEMETRY_HZ..=max).contains(&rate_hz)) {
+                return Err(RpcError::invalid_params(format!(
+                    "invalid params for subscribe: `rate_hz` must be in {MIN_TELEMETRY_HZ}..={max}, got {rate_hz}"
+                )));
+            }
+            subscriptions.retain(|(_, t)| !t.is_finished());
+            if subscriptions.len() >= shared.settings.max_subscriptions {
+                return Err(RpcError::new(
+                    rpc::TOO_MANY_SUBSCRIPTIONS,
+                    format!(
+                        "this connection already has {} subscriptions (the most allowed); unsubscribe first",
+                        subscriptions.len()
+                    ),
+                ));
+            }
+            let id = shared.next_subscription.fetch_add(1, Ordering::Relaxed);
+            let task = tokio::spawn(telemetry_feed(
+                id,
+                rate_hz,
+                shared.telemetry.clone(),
+                tx.clone(),
+            ));
+            subscriptions.push((id, task));
+            Ok(json!({ "subscription": id, "rate_hz": rate_hz }))
+        }
+        Method::Unsubscribe { subscription } => {
+            match subscriptions.iter().position(|(id, _)| *id == subscription) {
+                Some(i) => {
+                    subscriptions.swap_remove(i).1.abort();
+                    Ok(json!({ "subscription": subscription }))
+                }
+                None => Err(RpcError::invalid_params(format!(
+                    "invalid params for unsubscribe: no subscription {subscription} on this connection"
+                ))),
+            }
+        }
+    }
+}
+
+/// Sends the latest telemetry frame at `rate_hz`, numbering notifications so
+/// a client sees a gap when a slow read made the server drop some.
+async fn telemetry_feed(
+    id: u64,
+    rate_hz: f64,
+    telemetry: watch::Receiver<TelemetryFrame>,
+    tx: mpsc::Sender<String>,
+) {
+    let mut ticks = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut seq: u64 = 0;
+    loop {
+        ticks.tick().await;
+        let sample = serde_json::to_value(&*telemetry.borrow()).unwrap_or(Value::Null);
+        let line = rpc::notification(
+            "telemetry",
+            json!({ "subscription": id, "seq": seq, "sample": sample }),
+        );
+        seq += 1;
+        if let Err(mpsc::error::TrySendError::Closed(_)) = tx.try_send(line) {
+            break;
+        }
+    }
+}

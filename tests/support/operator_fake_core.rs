@@ -1,0 +1,128 @@
+//! A daemon core for socket tests: the real safety state machine and the
+//! configured controllers and trajectories, with a scripted UMAC for
+//! `pmac.command` and a telemetry channel fed by the test.
+
+use std::time::Instant;
+
+use hcm_gateway::config::{Config, ControllerConfig};
+use hcm_gateway::operator::{Call, CallError, Core, TelemetryFrame};
+use hcm_gateway::rt::TimingSummary;
+use hcm_gateway::safety::{Event, Safety, SafetyParams};
+use serde_json::{json, Value};
+
+pub struct FakeCore {
+    pub safety: Safety,
+    pub controller: ControllerConfig,
+    pub trajectories: Vec<String>,
+    pub trajectory: Option<String>,
+    start: Instant,
+}
+
+/// The shipped configuration with a `dip` trajectory and `socket` as path.
+pub fn test_config(socket: &std::path::Path) -> Config {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml");
+    let mut config = Config::load(&path).unwrap();
+    config.operator.socket_path = socket.to_path_buf();
+    config.trajectories.insert("dip".into(), "dip.toml".into());
+    config
+}
+
+impl FakeCore {
+    /// A core whose link is up (state Idle).
+    pub fn new(config: &Config) -> Self {
+        let mut safety = Safety::new(SafetyParams::from_config(config));
+        safety
+            .handle(Event::LinkUp, std::time::Duration::ZERO)
+            .unwrap();
+        Self {
+            safety,
+            controller: config.controller.clone(),
+            trajectories: config.trajectory_names().map(String::from).collect(),
+            trajectory: None,
+            start: Instant::now(),
+        }
+    }
+
+    fn event(&mut self, event: Event) -> Result<Value, CallError> {
+        let state = self.safety.state();
+        let next = self
+            .safety
+            .handle(event, self.start.elapsed())
+            .map_err(|r| CallError::refused(state, &r))?;
+        Ok(json!({ "state": next.name() }))
+    }
+}
+
+impl Core for FakeCore {
+    fn call(&mut self, call: Call) -> Result<Value, CallError> {
+        let state = self.safety.state();
+        match call {
+            Call::Status => Ok(json!({
+                "state": state.name(),
+                "link_up": self.safety.link_up(),
+                "fault": self.safety.fault().map(|f| json!({ "code": f.code(), "reason": f.to_string() })),
+                "controller": self.controller.kind.name(),
+                "trajectory": self.trajectory,
+            })),
+            Call::Enable => self.event(Event::Enable),
+            Call::Disable => self.event(Event::Disable),
+            Call::Stop => self.event(Event::Stop),
+            Call::EStop => self.event(Event::EStop),
+            Call::Reset => self.event(Event::Reset),
+            Call::Run { trajectory } => {
+                if !self.trajectories.contains(&trajectory) {
+                    return Err(CallError::UnknownTrajectory {
+                        name: trajectory,
+                        available: self.trajectories.clone(),
+                    });
+                }
+                let reply = self.event(Event::Run)?;
+                self.trajectory = Some(trajectory);
+                Ok(reply)
+            }
+            Call::ControllerSet { controller } => {
+                self.safety
+                    .may_change_controller()
+                    .map_err(|r| CallError::refused(state, &r))?;
+                self.controller.kind = controller;
+                Ok(json!({ "controller": controller.name() }))
+            }
+            Call::GainsGet { controller } => {
+                let kind = controller.unwrap_or(self.controller.kind);
+                Ok(
+                    json!({ "controller": kind.name(), "gains": self.controller.gains(kind).to_json() }),
+                )
+            }
+            Call::GainsSet { gains } => {
+                self.safety
+                    .may_change_gains()
+                    .map_err(|r| CallError::refused(state, &r))?;
+                self.controller.set_gains(*gains);
+                Ok(json!({ "controller": gains.kind().name(), "gains": gains.to_json() }))
+            }
+            Call::Stats => Ok(serde_json::to_value(TimingSummary::default()).unwrap()),
+            Call::PmacCommand { command } => {
+                self.safety
+                    .may_passthrough()
+                    .map_err(|r| CallError::refused(state, &r))?;
+                match command.as_str() {
+                    "I10" => Ok(json!({ "reply": "3713992" })),
+                    "CID" => Ok(json!({ "reply": "602413" })),
+                    _ => Err(CallError::Link(format!(
+                        "ERR003: {command:?} is not a valid command"
+                    ))),
+                }
+            }
+        }
+    }
+}
+
+/// A telemetry frame as the loop would publish it.
+pub fn frame(cycle: u64) -> TelemetryFrame {
+    TelemetryFrame {
+        cycle,
+        time_s: cycle as f64 * 1e-3,
+        state: "idle".into(),
+        ..TelemetryFrame::default()
+    }
+}
