@@ -29,7 +29,7 @@ pub enum Call {
         controller: Option<ControllerKind>,
     },
     GainsSet {
-        gains: Gains,
+        gains: Box<Gains>,
     },
     Stats,
     PmacCommand {
