@@ -5,6 +5,7 @@
 //! real-time thread, and serves operators over a local Unix socket.
 
 pub mod config;
+pub mod ctl;
 pub mod logging;
 pub mod operator;
 pub mod rt;

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use hcm_gateway::ctl;
 use hcm_gateway::logging::{self, LogFormat};
 
 /// Host-PC daemon of the hybrid conveying mechanism.
@@ -25,6 +26,8 @@ enum Command {
         /// The TOML file to check.
         file: PathBuf,
     },
+    /// Talk to a running daemon over its operator socket.
+    Ctl(ctl::CtlArgs),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +35,7 @@ fn main() -> ExitCode {
     logging::init(cli.log_format);
     match cli.command {
         Command::CheckConfig { file } => check_config(&file),
+        Command::Ctl(args) => ctl::run(args),
     }
 }
 
