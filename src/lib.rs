@@ -7,6 +7,7 @@
 pub mod config;
 pub mod ctl;
 pub mod logging;
+pub mod notify;
 pub mod operator;
 pub mod rt;
 pub mod safety;
