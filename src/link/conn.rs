@@ -1,0 +1,202 @@
+//! A blocking connection to the UMAC with exactly one request in flight, on
+//! buffers allocated once. A request may outlive a cycle's deadline: it
+//! stays in flight and the next wait continues it, so a late reply is never
+//! taken for the answer to a newer request.
+
+use std::io::{ErrorKind, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::time::{Duration, Instant};
+
+use pmac_protocol::{Completed, Exchange, Request, Step, MAX_REPLY_LEN, MAX_REQUEST_LEN};
+
+use super::LinkError;
+
+/// Longest text reply accepted (several continuation packets).
+pub const REPLY_CAPACITY: usize = 16 * 1024;
+
+/// Where a request stands after a wait.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// The reply is complete; its bytes are in [`Connection::reply`].
+    Complete(Completed),
+    /// The deadline passed first; the request is still in flight.
+    Pending,
+}
+
+/// One TCP connection to the controller.
+#[derive(Debug)]
+pub struct Connection {
+    stream: TcpStream,
+    peer: SocketAddr,
+    packet: [u8; MAX_REQUEST_LEN],
+    read_buf: Box<[u8; MAX_REPLY_LEN]>,
+    reply: Vec<u8>,
+    in_flight: Option<Exchange>,
+}
+
+impl Connection {
+    /// Connects within `timeout`, with Nagle off.
+    pub fn connect(addr: SocketAddr, timeout: Duration) -> Result<Self, LinkError> {
+        let stream = TcpStream::connect_timeout(&addr, timeout).map_err(|source| {
+            if source.kind() == ErrorKind::TimedOut || source.kind() == ErrorKind::WouldBlock {
+                LinkError::ConnectTimeout { addr, timeout }
+            } else {
+                LinkError::Connect { addr, source }
+            }
+        })?;
+        stream.set_nodelay(true).map_err(|source| LinkError::Io {
+            action: "set TCP_NODELAY",
+            source,
+        })?;
+        Ok(Self {
+            stream,
+            peer: addr,
+            packet: [0; MAX_REQUEST_LEN],
+            read_buf: Box::new([0; MAX_REPLY_LEN]),
+            reply: Vec::with_capacity(REPLY_CAPACITY),
+            in_flight: None,
+        })
+    }
+
+    pub fn peer(&self) -> SocketAddr {
+        self.peer
+    }
+
+    /// Whether a request is waiting for its reply.
+    pub fn in_flight(&self) -> bool {
+        self.in_flight.is_some()
+    }
+
+    /// The bytes of the last completed reply.
+    pub fn reply(&self) -> &[u8] {
+        &self.reply
+    }
+
+    /// Sends a request. Refused while another is in flight.
+    pub fn begin<D: AsRef<[u8]>>(&mut self, request: &Request<D>) -> Result<(), LinkError> {
+        if let Some(busy) = &self.in_flight {
+            return Err(LinkError::Busy {
+                in_flight: busy.request().to_string(),
+            });
+        }
+        self.reply.clear();
+        let (exchange, len) = Exchange::start(request, &mut self.packet)
+            .map_err(|e| LinkError::Protocol(e.to_string()))?;
+        self.stream
+            .write_all(&self.packet[..len])
+            .map_err(|source| LinkError::Io {
+                action: "send a request",
+                source,
+            })?;
+        self.in_flight = Some(exchange);
+        Ok(())
+    }
+
+    /// Reads until the reply in flight completes or `deadline` passes.
+    pub fn wait(&mut self, deadline: Instant) -> Result<Progress, LinkError> {
+        loop {
+            let Some(exchange) = self.in_flight.as_mut() else {
+                return Err(LinkError::Protocol("no request in flight".into()));
+            };
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(Progress::Pending);
+            }
+            // A zero timeout means "block forever" to the OS: keep it ≥ 1 µs.
+            let left = (deadline - now).max(Duration::from_micros(1));
+            self.stream
+                .set_read_timeout(Some(left))
+                .map_err(|source| LinkError::Io {
+                    action: "set the read timeout",
+                    source,
+                })?;
+            let n = match self.stream.read(&mut self.read_buf[..]) {
+                Ok(0) => {
+                    return Err(LinkError::Closed {
+                        request: exchange.request().to_string(),
+                        received: exchange.received(),
+                    })
+                }
+                Ok(n) => n,
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                    return Ok(Progress::Pending)
+                }
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(source) => {
+                    return Err(LinkError::Io {
+                        action: "read a reply",
+                        source,
+                    })
+                }
+            };
+            match exchange.feed(&self.read_buf[..n], &mut self.reply) {
+                Ok(Step::NeedMore) => {}
+                Ok(Step::Send(continuation)) => {
+                    self.stream
+                        .write_all(&continuation)
+                        .map_err(|source| LinkError::Io {
+                            action: "send GETBUFFER",
+                            source,
+                        })?
+                }
+                Ok(Step::Complete(done)) => {
+                    self.in_flight = None;
+                    return Ok(Progress::Complete(done));
+                }
+                Err(e) => {
+                    self.in_flight = None;
+                    return Err(LinkError::Protocol(e.to_string()));
+                }
+            }
+        }
+    }
+
+    /// Sends a request and waits up to `timeout` for its reply. A timeout
+    /// is an error: the caller must drop the connection (a late reply would
+    /// otherwise be read as the next request's).
+    pub fn transact<D: AsRef<[u8]>>(
+        &mut self,
+        request: &Request<D>,
+        timeout: Duration,
+    ) -> Result<Completed, LinkError> {
+        self.begin(request)?;
+        match self.wait(Instant::now() + timeout)? {
+            Progress::Complete(done) => Ok(done),
+            Progress::Pending => Err(LinkError::Timeout {
+                request: request.code().to_string(),
+                waited: timeout,
+            }),
+        }
+    }
+
+    /// GETRESPONSE `command`; the reply's lines on success, the controller's
+    /// ERRnnn as an error. For set-up and operator commands, not the cycle.
+    pub fn command(&mut self, command: &str, timeout: Duration) -> Result<String, LinkError> {
+        let request = Request::get_response(command.as_bytes())
+            .map_err(|e| LinkError::Protocol(format!("{command:?}: {e}")))?;
+        let done = self.transact(&request, timeout)?;
+        let text = done
+            .text(&self.reply)
+            .ok_or_else(|| LinkError::UnexpectedReply {
+                request: command.to_string(),
+                detail: "not a text reply".into(),
+            })?;
+        if let Some(error) = text.error() {
+            return Err(LinkError::Controller {
+                command: command.to_string(),
+                error: error.to_string(),
+            });
+        }
+        if text.status() == pmac_protocol::TextStatus::Busy {
+            return Err(LinkError::UnexpectedReply {
+                request: command.to_string(),
+                detail: "the controller answered busy (NUL)".into(),
+            });
+        }
+        let lines: Vec<String> = text
+            .lines()
+            .map(|l| String::from_utf8_lossy(l).into_owned())
+            .collect();
+        Ok(lines.join("\n"))
+    }
+}

@@ -1,0 +1,179 @@
+//! The ASCII cyclic exchange: each cycle one GETRESPONSE that writes the
+//! eight DAC values and amplifier enables and reads the eight encoders,
+//! ADCs and flag words. Buffers are allocated at set-up; a cycle allocates
+//! nothing. A reply that misses the cycle's deadline stays in flight and is
+//! waited for in the next cycle (no new request is sent meanwhile), so
+//! replies can never be matched to the wrong request.
+
+use std::time::Instant;
+
+use pmac_protocol::ascii::{parse_values, CommandLine, Number, Value};
+use pmac_protocol::Request;
+
+use super::conn::{Connection, Progress};
+use super::mvars::{flag, AxisVars};
+use super::setup::Session;
+use super::LinkError;
+use crate::config::AXES;
+use crate::safety::AxisSet;
+
+/// Longest cyclic command line (one GETRESPONSE packet).
+const CYCLE_LINE: usize = 1024;
+/// Reply lines per cycle: encoder, ADC and flags of each axis.
+const QUERIES: usize = 3 * AXES;
+
+/// What the host writes each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LinkOutputs {
+    pub dac: [i16; AXES],
+    pub amp_enable: [bool; AXES],
+}
+
+/// What the controller reports each cycle, raw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RawFeedback {
+    /// 24-bit encoder counters, sign-extended (they wrap).
+    pub encoder: [i32; AXES],
+    /// ADC A readings (motor current).
+    pub adc: [i16; AXES],
+    /// The channel flag words.
+    pub flags: [u32; AXES],
+}
+
+impl RawFeedback {
+    fn set(&self, bit: u32) -> AxisSet {
+        let mut s = AxisSet::EMPTY;
+        for (axis, f) in self.flags.iter().enumerate() {
+            if f & bit != 0 {
+                s.insert(axis);
+            }
+        }
+        s
+    }
+    pub fn limit_plus(&self) -> AxisSet {
+        self.set(flag::PLUS_LIMIT)
+    }
+    pub fn limit_minus(&self) -> AxisSet {
+        self.set(flag::MINUS_LIMIT)
+    }
+    pub fn amp_fault(&self) -> AxisSet {
+        self.set(flag::AMP_FAULT)
+    }
+    pub fn home(&self) -> AxisSet {
+        self.set(flag::HOME)
+    }
+}
+
+/// A cycle's result.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CycleOutcome {
+    /// The reply arrived in time.
+    Fresh(RawFeedback),
+    /// No reply within the deadline; this many cycles in a row.
+    Missed { consecutive: u32 },
+}
+
+/// Volts (±10 V) to DAC units (±32767).
+pub fn dac_from_volts(volts: f64) -> i16 {
+    if volts.is_nan() {
+        return 0;
+    }
+    (volts / 10.0 * 32767.0).round().clamp(-32767.0, 32767.0) as i16
+}
+
+/// The cyclic exchange on a set-up session.
+#[derive(Debug)]
+pub struct AsciiCycle {
+    conn: Connection,
+    vars: Vec<AxisVars>,
+    line: Vec<u8>,
+    values: [Number; QUERIES],
+    missed: u32,
+}
+
+impl AsciiCycle {
+    pub fn new(session: Session) -> Self {
+        Self {
+            conn: session.conn,
+            vars: session.axes,
+            line: Vec::with_capacity(CYCLE_LINE),
+            values: [Number::Int(0); QUERIES],
+            missed: 0,
+        }
+    }
+
+    /// One cycle: sends this cycle's outputs (unless the last request is
+    /// still in flight) and waits for the reply until `deadline`.
+    pub fn exchange(
+        &mut self,
+        outputs: &LinkOutputs,
+        deadline: Instant,
+    ) -> Result<CycleOutcome, LinkError> {
+        if !self.conn.in_flight() {
+            let mut line = CommandLine::new(&mut self.line, CYCLE_LINE);
+            let batch = |e: pmac_protocol::ascii::BatchError| LinkError::Protocol(e.to_string());
+            for (axis, v) in self.vars.iter().enumerate() {
+                line.assign(&v.dac, Value::Int(i64::from(outputs.dac[axis])))
+                    .map_err(batch)?;
+                line.assign(
+                    &v.amp_enable,
+                    Value::Int(i64::from(outputs.amp_enable[axis])),
+                )
+                .map_err(batch)?;
+            }
+            for v in &self.vars {
+                line.query(&v.encoder).map_err(batch)?;
+            }
+            for v in &self.vars {
+                line.query(&v.adc).map_err(batch)?;
+            }
+            for v in &self.vars {
+                line.query(&v.flags).map_err(batch)?;
+            }
+            let request = Request::get_response(line.as_bytes())
+                .map_err(|e| LinkError::Protocol(e.to_string()))?;
+            self.conn.begin(&request)?;
+        }
+        match self.conn.wait(deadline)? {
+            Progress::Pending => {
+                self.missed = self.missed.saturating_add(1);
+                Ok(CycleOutcome::Missed {
+                    consecutive: self.missed,
+                })
+            }
+            Progress::Complete(done) => {
+                self.missed = 0;
+                let text = done
+                    .text(self.conn.reply())
+                    .ok_or_else(|| LinkError::Protocol("cyclic reply is not text".into()))?;
+                if let Some(error) = text.error() {
+                    return Err(LinkError::Controller {
+                        command: "cyclic exchange".into(),
+                        error: error.to_string(),
+                    });
+                }
+                parse_values(&text, &mut self.values)
+                    .map_err(|e| LinkError::Protocol(format!("cyclic reply: {e}")))?;
+                let mut fb = RawFeedback::default();
+                let n = self.vars.len();
+                for axis in 0..n {
+                    fb.encoder[axis] = self.values[axis].as_i64().unwrap_or(0) as i32;
+                    fb.adc[axis] = self.values[n + axis].as_i64().unwrap_or(0) as i16;
+                    fb.flags[axis] = self.values[2 * n + axis].as_i64().unwrap_or(0) as u32;
+                }
+                Ok(CycleOutcome::Fresh(fb))
+            }
+        }
+    }
+
+    /// Consecutive missed cycles so far.
+    pub fn missed(&self) -> u32 {
+        self.missed
+    }
+
+    /// The connection (e.g. for a raw command between cycles; only when no
+    /// request is in flight).
+    pub fn connection(&mut self) -> &mut Connection {
+        &mut self.conn
+    }
+}

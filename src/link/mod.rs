@@ -1,0 +1,54 @@
+//! The link to the UMAC: a blocking connection with one request in flight
+//! (`conn`), the M-variable map of the eight axes (`mvars`), the set-up
+//! handshake (`setup`: FLUSH, I3/I6, identify, definitions, take-over) and
+//! the ASCII cyclic exchange (`cyclic`: one GETRESPONSE per cycle writing the
+//! DACs and reading encoders, currents and flags).
+
+pub mod conn;
+pub mod cyclic;
+pub mod mvars;
+pub mod setup;
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+pub use conn::{Connection, Progress};
+pub use cyclic::{dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, RawFeedback};
+pub use mvars::AxisVars;
+pub use setup::{establish, Identity, Session};
+
+/// What went wrong on the link. Any of these means the connection is out of
+/// step or gone: drop it and reconnect.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("cannot connect to the UMAC at {addr}: {source}")]
+    Connect {
+        addr: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("no answer from the UMAC at {addr} within {timeout:?} (connect)")]
+    ConnectTimeout { addr: SocketAddr, timeout: Duration },
+    #[error("UMAC link: cannot {action}: {source}")]
+    Io {
+        action: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("UMAC closed the connection after {received} bytes of the {request} reply")]
+    Closed { request: String, received: usize },
+    #[error("UMAC link protocol: {0}")]
+    Protocol(String),
+    #[error("UMAC link: {in_flight} is still in flight (one request at a time)")]
+    Busy { in_flight: String },
+    #[error("UMAC did not answer {request} within {waited:?}")]
+    Timeout { request: String, waited: Duration },
+    #[error("UMAC refused {command:?}: {error}")]
+    Controller { command: String, error: String },
+    #[error("UMAC answered {request:?} unexpectedly: {detail}")]
+    UnexpectedReply { request: String, detail: String },
+    #[error("the controller's card ID is {cid}, not one this gateway accepts ({accepted:?}; umac.accepted_cids)")]
+    UnknownController { cid: u32, accepted: Vec<u32> },
+    #[error("UMAC address {0:?} is not IP:port")]
+    Address(String),
+}

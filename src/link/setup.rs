@@ -1,0 +1,106 @@
+//! The link's set-up, run on every (re)connect because the controller may
+//! have been power-cycled: connect with a timeout, FLUSH, `I3=2 I6=1`,
+//! identify (`VER`, `CID`, refusing an unknown card), define each axis's
+//! M-variables and take its channel over (motor servo off, DAC zero,
+//! amplifier off).
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use pmac_protocol::{Completed, Request};
+
+use super::conn::Connection;
+use super::mvars::AxisVars;
+use super::LinkError;
+use crate::config::{AxisConfig, UmacConfig};
+
+/// Longest set-up command line sent (well inside the controller's buffer).
+const SETUP_LINE: usize = 240;
+
+/// Who answered.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Identity {
+    pub cid: u32,
+    pub version: String,
+}
+
+/// A connection that is set up and ready for the cyclic exchange.
+#[derive(Debug)]
+pub struct Session {
+    pub conn: Connection,
+    pub identity: Identity,
+    pub axes: Vec<AxisVars>,
+}
+
+/// Connects and sets up the controller. Every step has `connect_timeout_ms`.
+pub fn establish(umac: &UmacConfig, axes: &[AxisConfig]) -> Result<Session, LinkError> {
+    let addr: SocketAddr = umac
+        .address
+        .parse()
+        .map_err(|_| LinkError::Address(umac.address.clone()))?;
+    let timeout = Duration::from_millis(umac.connect_timeout_ms);
+    let mut conn = Connection::connect(addr, timeout)?;
+
+    match conn.transact(&Request::<&[u8]>::flush(), timeout)? {
+        Completed::Byte(_) => {}
+        other => {
+            return Err(LinkError::UnexpectedReply {
+                request: "FLUSH".into(),
+                detail: format!("{other:?}"),
+            })
+        }
+    }
+    conn.command("I3=2 I6=1", timeout)?;
+    let version = conn.command("VER", timeout)?.trim().to_string();
+    let cid_text = conn.command("CID", timeout)?;
+    let cid: u32 = cid_text
+        .trim()
+        .parse()
+        .map_err(|_| LinkError::UnexpectedReply {
+            request: "CID".into(),
+            detail: format!("{cid_text:?} is not a card ID"),
+        })?;
+    if !umac.accepted_cids.contains(&cid) {
+        return Err(LinkError::UnknownController {
+            cid,
+            accepted: umac.accepted_cids.clone(),
+        });
+    }
+
+    let vars: Vec<AxisVars> = axes.iter().map(AxisVars::new).collect();
+    let mut words: Vec<String> = Vec::new();
+    for v in &vars {
+        words.extend(v.definitions.iter().cloned());
+    }
+    for v in &vars {
+        words.extend(v.take_over());
+    }
+    for line in join_lines(&words, SETUP_LINE) {
+        conn.command(&line, timeout)?;
+    }
+    tracing::info!(%addr, cid, %version, "UMAC link set up");
+    Ok(Session {
+        conn,
+        identity: Identity { cid, version },
+        axes: vars,
+    })
+}
+
+/// Joins words with spaces into lines of at most `limit` bytes.
+fn join_lines(words: &[String], limit: usize) -> Vec<String> {
+    let mut lines = Vec::new();
+    let mut line = String::new();
+    for w in words {
+        if !line.is_empty() && line.len() + 1 + w.len() > limit {
+            lines.push(std::mem::take(&mut line));
+        }
+        if !line.is_empty() {
+            line.push(' ');
+        }
+        line.push_str(w);
+    }
+    if !line.is_empty() {
+        lines.push(line);
+    }
+    lines
+}
