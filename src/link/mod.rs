@@ -8,6 +8,7 @@ pub mod conn;
 pub mod cyclic;
 pub mod mvars;
 pub mod setup;
+pub mod supervisor;
 
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -16,6 +17,7 @@ pub use conn::{Connection, Progress};
 pub use cyclic::{dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, RawFeedback};
 pub use mvars::AxisVars;
 pub use setup::{establish, Identity, Session};
+pub use supervisor::{Backoff, LinkPort, LinkStats, LinkSupervisor};
 
 /// What went wrong on the link. Any of these means the connection is out of
 /// step or gone: drop it and reconnect.
