@@ -5,5 +5,13 @@
 //! real-time thread, and serves operators over a local Unix socket.
 
 pub mod commands;
+pub mod config;
 pub mod control;
+pub mod ctl;
+pub mod link;
+pub mod logging;
+pub mod notify;
+pub mod operator;
+pub mod rt;
+pub mod safety;
 pub mod simulate;
