@@ -10,8 +10,7 @@ use pmac_protocol::ascii::command_lines;
 use pmac_protocol::text::TextReplyBuilder;
 use pmac_protocol::{
     ClientCodec, ClientCodecError, ClientEvent, Continuation, PendingText, PmacError, ReadReady,
-    Reply, Request, RequestCode, RequestError, ServerCodec, ServerCodecError, TextReply,
-    FLUSH_ACK,
+    Reply, Request, RequestCode, RequestError, ServerCodec, ServerCodecError, TextReply, FLUSH_ACK,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_util::codec::{Decoder, Framed};
@@ -176,7 +175,10 @@ fn server_codec_bounds_its_buffer_and_names_offsets() {
     let error = ServerCodec::new().decode(&mut garbage).unwrap_err();
     assert!(matches!(
         error,
-        ServerCodecError::Request(RequestError::InvalidRequestType { offset: 0, found: 0x41 })
+        ServerCodecError::Request(RequestError::InvalidRequestType {
+            offset: 0,
+            found: 0x41
+        })
     ));
     // Oversize replies are refused by the encoder.
     let mut out = BytesMut::new();
@@ -189,7 +191,10 @@ fn server_codec_bounds_its_buffer_and_names_offsets() {
 async fn server_replies_go_out_in_one_write_each() {
     let (mut client_io, server_io) = tokio::io::duplex(8192);
     let server = tokio::spawn(serve(server_io));
-    let packet = Request::get_response(&b"ver"[..]).unwrap().to_vec().unwrap();
+    let packet = Request::get_response(&b"ver"[..])
+        .unwrap()
+        .to_vec()
+        .unwrap();
     client_io.write_all(&packet).await.unwrap();
     let mut buf = [0u8; 64];
     let n = client_io.read(&mut buf).await.unwrap();

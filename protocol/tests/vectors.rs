@@ -177,10 +177,13 @@ fn reference_text_examples() {
     }
 }
 
+/// Reply wire bytes, the status they end with, and the solicited lines.
+type TextCase = (&'static [u8], TextStatus, &'static [&'static [u8]]);
+
 #[test]
 fn text_reply_kinds() {
     let request = Request::get_response(&b"M101 M201"[..]).unwrap();
-    let cases: [(&[u8], TextStatus, &[&[u8]]); 6] = [
+    let cases: [TextCase; 6] = [
         (b"\x06", TextStatus::Ok, &[]),
         (b"1\n-2\n\x06", TextStatus::Ok, &[b"1", b"-2"]),
         (b"1\r\n2\r\n\x06", TextStatus::Ok, &[b"1", b"2"]),
@@ -229,9 +232,12 @@ fn text_continuation_over_getbuffer() {
     assert_eq!(reply, Some(Reply::Text(Bytes::from(text))));
 }
 
+/// A request, its reply's wire bytes, and the reply they stand for.
+type BinaryCase = (Request<&'static [u8]>, Vec<u8>, Reply);
+
 #[test]
 fn binary_reply_kinds() {
-    let cases: Vec<(Request<&[u8]>, Vec<u8>, Reply)> = vec![
+    let cases: Vec<BinaryCase> = vec![
         (
             Request::get_mem(0x40, 4).unwrap(),
             vec![0x78, 0x56, 0x34, 0x00],
