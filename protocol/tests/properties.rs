@@ -206,7 +206,7 @@ proptest! {
     #[test]
     fn batched_lines_stay_under_the_limit(
         numbers in prop::collection::vec((1u32..2000, prop::option::of(any::<i64>())), 1..120),
-        limit in 24usize..1600,
+        limit in 32usize..1600, // the longest item, M1999=i64::MIN, is 26 bytes
     ) {
         let names: Vec<String> = numbers.iter().map(|(n, _)| format!("M{n}")).collect();
         let items: Vec<Item> = names
