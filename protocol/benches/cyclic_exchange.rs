@@ -1,7 +1,8 @@
 //! One typical cyclic exchange of the daemon's ASCII mode: a ~300-byte
 //! batched line (8 DAC writes, 40 queries) and its ~400-byte reply,
 //! through the client exchange and through the server decoder/encoder,
-//! against a baseline that only copies the same bytes. After the run it
+//! against a baseline that only copies the same bytes; the client's
+//! encoding and decoding halves are also measured apart. After the run it
 //! prints exchanges per second and the ratio to the baseline.
 //!
 //! `cargo bench -p pmac-protocol --bench cyclic_exchange`
@@ -105,6 +106,29 @@ fn benches(c: &mut Criterion) {
         })
     });
 
+    group.bench_function("client_encode", |b| {
+        b.iter(|| {
+            let mut line = CommandLine::new(&mut line_buf, 1492);
+            build_line(&mut line, &names, black_box(&dac));
+            let request = Request::get_response(line.as_bytes()).unwrap();
+            let (exchange, len) = Exchange::start(&request, &mut packet).unwrap();
+            black_box((&packet[..len], exchange));
+        })
+    });
+
+    let reply_request = Request::get_response(&b"M101"[..]).unwrap();
+    group.bench_function("client_decode", |b| {
+        b.iter(|| {
+            let mut exchange = Exchange::new(&reply_request).unwrap();
+            let Step::Complete(done) = exchange.feed(black_box(&reply), &mut reply_buf).unwrap()
+            else {
+                unreachable!("one read holds the reply")
+            };
+            parse_values(&done.text(&reply_buf).unwrap(), &mut values).unwrap();
+            black_box(&values);
+        })
+    });
+
     let mut inbound = BytesMut::with_capacity(4096);
     let mut outbound = BytesMut::with_capacity(4096);
     let mut decoder = RequestDecoder::new();
@@ -131,7 +155,7 @@ fn benches(c: &mut Criterion) {
     group.finish();
 }
 
-/// Mean time per iteration (ns) of a benchmark of this run, from
+/// Time per iteration (ns) of a benchmark of this run, from
 /// criterion's estimates file.
 fn mean_ns(bench: &str) -> Option<f64> {
     let roots = [
@@ -146,7 +170,10 @@ fn mean_ns(bench: &str) -> Option<f64> {
             .join("new/estimates.json");
         let text = std::fs::read_to_string(path).ok()?;
         let json: serde_json::Value = serde_json::from_str(&text).ok()?;
-        json["mean"]["point_estimate"].as_f64()
+        // Criterion's headline figure: the slope when it has one, else the mean.
+        json["slope"]["point_estimate"]
+            .as_f64()
+            .or_else(|| json["mean"]["point_estimate"].as_f64())
     })
 }
 
@@ -159,7 +186,7 @@ fn main() {
         eprintln!("summary: criterion estimates not found (a filtered or --test run)");
         return;
     };
-    for bench in ["client", "server"] {
+    for bench in ["client", "client_encode", "client_decode", "server"] {
         if let Some(ns) = mean_ns(bench) {
             println!(
                 "summary: {bench}: {ns:.0} ns per exchange = {:.0} exchanges/s; \

@@ -14,6 +14,7 @@
 //! - [`text`]: the ASCII reply framing (ACK, BELL `ERRnnn`, STX, NUL).
 //! - [`PmacError`]: the Turbo PMAC error codes.
 //! - [`ascii`]: batched command lines, numeric replies, motor status words.
+//! - [`dpram`]: DPRAM word addresses to GETMEM/SETMEM byte offsets.
 //! - `codec` (default feature): tokio-util codecs for both ends.
 //!
 //! # Example: one cyclic exchange without allocating
@@ -50,6 +51,7 @@
 pub mod ascii;
 #[cfg(feature = "codec")]
 pub mod codec;
+pub mod dpram;
 pub mod error_code;
 pub mod exchange;
 pub mod fuzzing;
