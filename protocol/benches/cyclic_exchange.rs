@@ -1,5 +1,5 @@
 //! One typical cyclic exchange of the daemon's ASCII mode: a ~300-byte
-//! batched line (8 DAC writes, 40 queries) and its ~400-byte reply,
+//! batched line (8 DAC writes, 48 queries) and its ~400-byte reply,
 //! through the client exchange and through the server decoder/encoder,
 //! against a baseline that only copies the same bytes; the client's
 //! encoding and decoding halves are also measured apart. After the run it
@@ -17,11 +17,11 @@ use pmac_protocol::text::TextReplyBuilder;
 use pmac_protocol::{Exchange, Reply, Request, RequestDecoder, Step, MAX_REQUEST_LEN};
 
 const AXES: usize = 8;
-const QUERIES_PER_AXIS: usize = 5;
+const QUERIES_PER_AXIS: usize = 6;
 const QUERIES: usize = AXES * QUERIES_PER_AXIS;
 
 /// Writes one cycle's line: per axis its DAC, then encoder, ADC,
-/// position, velocity and flag word queries.
+/// position, velocity, flag word and following error queries.
 fn build_line(line: &mut CommandLine<'_>, names: &Names, dac: &[i64; AXES]) {
     for (axis, value) in dac.iter().enumerate() {
         line.assign(&names.dac[axis], Value::Int(*value)).unwrap();
@@ -47,6 +47,7 @@ fn names() -> Names {
                     format!("#{n}P"),
                     format!("#{n}V"),
                     format!("M{n}30"),
+                    format!("#{n}F"),
                 ]
             })
             .collect(),
@@ -61,7 +62,8 @@ fn reply_bytes() -> Bytes {
             .line(format!("{}", -12_345 + axis).as_bytes())
             .line(format!("{:.4}", 123_456.789_1 + axis as f64).as_bytes())
             .line(format!("{:.4}", -12.345_6 * axis as f64).as_bytes())
-            .line(format!("{}", 10_485_760 + axis).as_bytes());
+            .line(format!("{}", 10_485_760 + axis).as_bytes())
+            .line(format!("{:.4}", -0.123_4 * axis as f64).as_bytes());
     }
     builder.finish_ok()
 }

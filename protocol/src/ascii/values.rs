@@ -79,13 +79,33 @@ pub fn parse_number(text: &[u8]) -> Result<Number, NumberError> {
         }
         let mut value: i64 = 0;
         for (i, &b) in digits[1..].iter().enumerate() {
-            let digit = (b as char).to_digit(16).ok_or(invalid(signed + 1 + i))?;
+            let digit = (b as char)
+                .to_digit(16)
+                .ok_or_else(|| invalid(signed + 1 + i))?;
             value = value
                 .checked_mul(16)
                 .and_then(|v| v.checked_add(digit.into()))
                 .ok_or(NumberError::OutOfRange)?;
         }
         return Ok(Number::Int(if negative { -value } else { value }));
+    }
+    if digits.iter().all(u8::is_ascii_digit) {
+        // Accumulate towards the sign so that i64::MIN parses too.
+        let mut value: i64 = 0;
+        for &b in digits {
+            let digit = i64::from(b - b'0');
+            value = value
+                .checked_mul(10)
+                .and_then(|v| {
+                    if negative {
+                        v.checked_sub(digit)
+                    } else {
+                        v.checked_add(digit)
+                    }
+                })
+                .ok_or(NumberError::OutOfRange)?;
+        }
+        return Ok(Number::Int(value));
     }
     if let Some(bad) = trimmed
         .iter()
@@ -97,12 +117,6 @@ pub fn parse_number(text: &[u8]) -> Result<Number, NumberError> {
     }
     // Only ASCII digits, signs, '.', 'e' remain: valid UTF-8.
     let as_str = std::str::from_utf8(trimmed).map_err(|_| invalid(0))?;
-    if digits.iter().all(u8::is_ascii_digit) {
-        return as_str
-            .parse::<i64>()
-            .map(Number::Int)
-            .map_err(|_| NumberError::OutOfRange);
-    }
     as_str.parse::<f64>().map(Number::Float).map_err(|_| {
         let at = trimmed
             .iter()
