@@ -74,6 +74,6 @@ pub use packet::{
 pub use reply::{
     PendingText, ReadReady, Reply, ReplyEncodeError, ReplyKind, WriteBufferStatus, FLUSH_ACK,
 };
-pub use request::{BitAction, EncodeError, Request, UndocumentedCode};
+pub use request::{BitAction, EncodeError, Request, RequestRef, UndocumentedCode};
 pub use server::{RequestDecoder, RequestError};
 pub use text::{TextReply, TextReplyBuilder, TextStatus};

@@ -57,6 +57,10 @@ impl UndocumentedCode {
     }
 }
 
+/// A request borrowing its data, as a client sends it:
+/// `RequestRef::flush()`, `RequestRef::get_mem(0x1140, 64)`.
+pub type RequestRef<'a> = Request<&'a [u8]>;
+
 /// One request packet, typed.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Request<D = Bytes> {
@@ -203,9 +207,31 @@ fn check_len(
     }
 }
 
-/// Constructors of requests that carry no variable data; they are typed
-/// `Request<&'static [u8]>` so that no annotation is needed.
-impl Request<&'static [u8]> {
+/// The constructors are generic over the data type so that the same call
+/// builds a client's `Request<&[u8]>` or a server-side `Request<Bytes>`;
+/// where nothing else fixes it, name it: `RequestRef::flush()`.
+impl<D: AsRef<[u8]>> Request<D> {
+    /// GETRESPONSE with an ASCII command (at most 1492 bytes).
+    pub fn get_response(command: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::GetResponse { command })
+    }
+
+    /// SENDLINE with one ASCII line (at most 1492 bytes).
+    pub fn send_line(line: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::SendLine { line })
+    }
+
+    /// SETMEM: write `data` (at most 1492 bytes) at DPRAM byte `offset`.
+    pub fn set_mem(offset: u16, data: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::SetMem { offset, data })
+    }
+
+    /// WRITEBUFFER with NUL-separated lines (at most 1024 bytes); see
+    /// [`crate::ascii::join_buffer_lines`].
+    pub fn write_buffer(lines: D) -> Result<Self, EncodeError> {
+        Self::checked(Self::WriteBuffer { lines })
+    }
+
     /// GETBUFFER asking for at most `max` bytes (at least 1).
     pub fn get_buffer(max: u16) -> Result<Self, EncodeError> {
         Self::checked(Self::GetBuffer { max })
@@ -258,29 +284,6 @@ impl Request<&'static [u8]> {
     /// IPADDRESS, set the controller's address.
     pub fn ip_address_write(address: [u8; 4]) -> Self {
         Self::IpAddressWrite { address }
-    }
-}
-
-impl<D: AsRef<[u8]>> Request<D> {
-    /// GETRESPONSE with an ASCII command (at most 1492 bytes).
-    pub fn get_response(command: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::GetResponse { command })
-    }
-
-    /// SENDLINE with one ASCII line (at most 1492 bytes).
-    pub fn send_line(line: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::SendLine { line })
-    }
-
-    /// SETMEM: write `data` (at most 1492 bytes) at DPRAM byte `offset`.
-    pub fn set_mem(offset: u16, data: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::SetMem { offset, data })
-    }
-
-    /// WRITEBUFFER with NUL-separated lines (at most 1024 bytes); see
-    /// [`crate::ascii::join_buffer_lines`].
-    pub fn write_buffer(lines: D) -> Result<Self, EncodeError> {
-        Self::checked(Self::WriteBuffer { lines })
     }
 
     fn checked(request: Self) -> Result<Self, EncodeError> {
@@ -737,10 +740,10 @@ mod tests {
             })
         ));
         assert!(Request::get_response(&long[..1492]).is_ok());
-        assert!(Request::get_mem(0, 0).is_err());
-        assert!(Request::get_mem(0, 1401).is_err());
-        assert!(Request::ctrl_response(0).is_err());
-        assert!(Request::get_buffer(0).is_err());
+        assert!(RequestRef::get_mem(0, 0).is_err());
+        assert!(RequestRef::get_mem(0, 1401).is_err());
+        assert!(RequestRef::ctrl_response(0).is_err());
+        assert!(RequestRef::get_buffer(0).is_err());
         assert!(Request::write_buffer(&long[..1025]).is_err());
     }
 

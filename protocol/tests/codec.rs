@@ -10,7 +10,8 @@ use pmac_protocol::ascii::command_lines;
 use pmac_protocol::text::TextReplyBuilder;
 use pmac_protocol::{
     ClientCodec, ClientCodecError, ClientEvent, Continuation, PendingText, PmacError, ReadReady,
-    Reply, Request, RequestCode, RequestError, ServerCodec, ServerCodecError, TextReply, FLUSH_ACK,
+    Reply, Request, RequestCode, RequestError, RequestRef, ServerCodec, ServerCodecError,
+    TextReply, FLUSH_ACK,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_util::codec::{Decoder, Framed};
@@ -84,7 +85,7 @@ async fn client_and_server_codecs_talk() {
     let server = tokio::spawn(serve(server_io));
     let mut client = Framed::new(client_io, ClientCodec::new());
 
-    let (_, reply) = ask(&mut client, Request::flush()).await;
+    let (_, reply) = ask(&mut client, RequestRef::flush()).await;
     assert_eq!(reply, Reply::Byte(FLUSH_ACK));
 
     let (_, reply) = ask(&mut client, Request::get_response(&b"ver"[..]).unwrap()).await;
@@ -111,7 +112,7 @@ async fn client_and_server_codecs_talk() {
         Some(PmacError::DataOrUnrecognizedCommand)
     );
 
-    let (_, reply) = ask(&mut client, Request::read_ready()).await;
+    let (_, reply) = ask(&mut client, RequestRef::read_ready()).await;
     assert_eq!(reply, Reply::ReadReady(ReadReady::new(false)));
 
     drop(client);
@@ -122,8 +123,8 @@ async fn client_and_server_codecs_talk() {
 fn client_codec_keeps_one_request_in_flight() {
     let mut codec = ClientCodec::with_reply_capacity(256);
     let mut out = BytesMut::new();
-    tokio_util::codec::Encoder::encode(&mut codec, Request::flush(), &mut out).unwrap();
-    let second = tokio_util::codec::Encoder::encode(&mut codec, Request::read_ready(), &mut out);
+    tokio_util::codec::Encoder::encode(&mut codec, RequestRef::flush(), &mut out).unwrap();
+    let second = tokio_util::codec::Encoder::encode(&mut codec, RequestRef::read_ready(), &mut out);
     assert!(matches!(
         second,
         Err(ClientCodecError::Busy {

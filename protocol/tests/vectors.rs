@@ -7,8 +7,8 @@ use bytes::Bytes;
 use pmac_protocol::exchange::run_exchange;
 use pmac_protocol::server::decode_all;
 use pmac_protocol::{
-    BitAction, PmacError, ReadReady, Reply, Request, RequestDecoder, RequestType, TextReply,
-    TextStatus, UndocumentedCode, WriteBufferStatus, FLUSH_ACK,
+    BitAction, PmacError, ReadReady, Reply, Request, RequestDecoder, RequestRef, RequestType,
+    TextReply, TextStatus, UndocumentedCode, WriteBufferStatus, FLUSH_ACK,
 };
 
 fn request_vectors() -> Vec<(Request<&'static [u8]>, Vec<u8>)> {
@@ -30,13 +30,13 @@ fn request_vectors() -> Vec<(Request<&'static [u8]>, Vec<u8>)> {
             Request::send_line(&b"#1J/"[..]).unwrap(),
             with([0x40, 0xB0, 0, 0, 0, 0, 0, 4], b"#1J/"),
         ),
-        (Request::flush(), vec![0x40, 0xB3, 0, 0, 0, 0, 0, 0]),
+        (RequestRef::flush(), vec![0x40, 0xB3, 0, 0, 0, 0, 0, 0]),
         (
-            Request::get_mem(0x0100, 16).unwrap(),
+            RequestRef::get_mem(0x0100, 16).unwrap(),
             vec![0xC0, 0xB4, 0x01, 0x00, 0, 0, 0, 16],
         ),
         (
-            Request::get_mem(0x1234, 1400).unwrap(),
+            RequestRef::get_mem(0x1234, 1400).unwrap(),
             vec![0xC0, 0xB4, 0x12, 0x34, 0, 0, 0x05, 0x78],
         ),
         (
@@ -44,32 +44,32 @@ fn request_vectors() -> Vec<(Request<&'static [u8]>, Vec<u8>)> {
             with([0x40, 0xB5, 0, 0x10, 0, 0, 0, 4], &[1, 2, 3, 4]),
         ),
         (
-            Request::set_bit(8, 0x0000_0201, BitAction::Set),
+            RequestRef::set_bit(8, 0x0000_0201, BitAction::Set),
             with([0x40, 0xBA, 0, 8, 0, 1, 0, 4], &[0x01, 0x02, 0, 0]),
         ),
         (
-            Request::set_bit(8, 0x8000_0000, BitAction::Clear),
+            RequestRef::set_bit(8, 0x8000_0000, BitAction::Clear),
             with([0x40, 0xBA, 0, 8, 0, 0, 0, 4], &[0, 0, 0, 0x80]),
         ),
         (
-            Request::port_read(0x10),
+            RequestRef::port_read(0x10),
             vec![0xC0, 0xBE, 0, 0x10, 0, 0, 0, 1],
         ),
         (
-            Request::port_write(0x10, 0x55),
+            RequestRef::port_write(0x10, 0x55),
             vec![0x40, 0xBE, 0, 0x10, 0, 0x55, 0, 0],
         ),
-        (Request::read_ready(), vec![0xC0, 0xC2, 0, 0, 0, 0, 0, 2]),
+        (RequestRef::read_ready(), vec![0xC0, 0xC2, 0, 0, 0, 0, 0, 2]),
         (
-            Request::ctrl_response(0x02).unwrap(),
+            RequestRef::ctrl_response(0x02).unwrap(),
             vec![0xC0, 0xC4, 0, 0x02, 0, 0, 0, 0],
         ),
         (
-            Request::get_buffer(1400).unwrap(),
+            RequestRef::get_buffer(1400).unwrap(),
             vec![0xC0, 0xC5, 0, 0, 0, 0, 0x05, 0x78],
         ),
         (
-            Request::get_buffer(2048).unwrap(),
+            RequestRef::get_buffer(2048).unwrap(),
             vec![0xC0, 0xC5, 0, 0, 0, 0, 0x08, 0x00],
         ),
         (
@@ -77,11 +77,11 @@ fn request_vectors() -> Vec<(Request<&'static [u8]>, Vec<u8>)> {
             with([0x40, 0xC6, 0, 0, 0, 0, 0, 22], b"OPEN PLC 1 CLEAR\0CLOSE"),
         ),
         (
-            Request::ip_address_read(),
+            RequestRef::ip_address_read(),
             vec![0xC0, 0xE0, 0, 0, 0, 0, 0, 4],
         ),
         (
-            Request::ip_address_write([192, 168, 0, 200]),
+            RequestRef::ip_address_write([192, 168, 0, 200]),
             with([0x40, 0xE0, 0, 0, 0, 0, 0, 4], &[192, 168, 0, 200]),
         ),
         (
@@ -224,7 +224,7 @@ fn text_continuation_over_getbuffer() {
     assert_eq!(reply, Some(Reply::Text(Bytes::from(text.clone()))));
 
     // GETBUFFER asked with a smaller max: continuation at that size.
-    let request = Request::get_buffer(1000).unwrap();
+    let request = RequestRef::get_buffer(1000).unwrap();
     let reads: Vec<&[u8]> = text.chunks(1000).collect();
     assert_eq!(reads.len(), 4);
     let (sent, reply) = run_exchange(&request, &reads).unwrap();
@@ -239,18 +239,18 @@ type BinaryCase = (Request<&'static [u8]>, Vec<u8>, Reply);
 fn binary_reply_kinds() {
     let cases: Vec<BinaryCase> = vec![
         (
-            Request::get_mem(0x40, 4).unwrap(),
+            RequestRef::get_mem(0x40, 4).unwrap(),
             vec![0x78, 0x56, 0x34, 0x00],
             Reply::Memory(Bytes::from_static(&[0x78, 0x56, 0x34, 0x00])),
         ),
-        (Request::flush(), vec![0x40], Reply::Byte(FLUSH_ACK)),
+        (RequestRef::flush(), vec![0x40], Reply::Byte(FLUSH_ACK)),
         (
             Request::set_mem(0, &[1u8][..]).unwrap(),
             vec![0x00],
             Reply::Byte(0),
         ),
         (
-            Request::set_bit(0, 1, BitAction::Set),
+            RequestRef::set_bit(0, 1, BitAction::Set),
             vec![0x01],
             Reply::Byte(1),
         ),
@@ -259,9 +259,9 @@ fn binary_reply_kinds() {
             vec![0x06],
             Reply::Byte(0x06),
         ),
-        (Request::port_read(3), vec![0xA5], Reply::Byte(0xA5)),
+        (RequestRef::port_read(3), vec![0xA5], Reply::Byte(0xA5)),
         (
-            Request::read_ready(),
+            RequestRef::read_ready(),
             vec![0x01, 0x00],
             Reply::ReadReady(ReadReady::new(true)),
         ),
@@ -282,12 +282,12 @@ fn binary_reply_kinds() {
             }),
         ),
         (
-            Request::ip_address_read(),
+            RequestRef::ip_address_read(),
             vec![192, 168, 0, 200],
             Reply::IpAddress([192, 168, 0, 200]),
         ),
         (
-            Request::ctrl_response(0x02).unwrap(),
+            RequestRef::ctrl_response(0x02).unwrap(),
             b"812000050401\r882000008001\r".to_vec(),
             Reply::Control(Bytes::from_static(b"812000050401\r882000008001\r")),
         ),
@@ -304,7 +304,7 @@ fn binary_reply_kinds() {
             assert_eq!(client_reply(&request, &bytewise), expected, "{request:?}");
         }
     }
-    let status = client_reply(&Request::read_ready(), &[&[0, 0]]);
+    let status = client_reply(&RequestRef::read_ready(), &[&[0, 0]]);
     assert_eq!(status, Reply::ReadReady(ReadReady([0, 0])));
     let Reply::ReadReady(ready) = status else {
         unreachable!()
