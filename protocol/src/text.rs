@@ -350,7 +350,8 @@ impl TextReplyBuilder {
         Self::default()
     }
 
-    /// Append one reply line (a CR is added).
+    /// Append one reply line (a CR is added). The line must not hold CR,
+    /// LF, ACK, BELL or NUL, which would change the reply's framing.
     pub fn line(&mut self, line: &[u8]) -> &mut Self {
         self.buf.put_slice(line);
         self.buf.put_u8(CR);
