@@ -249,6 +249,36 @@ proptest! {
     }
 
     #[test]
+    fn codecs_never_panic_on_arbitrary_reads(
+        selector in any::<u8>(),
+        reads in prop::collection::vec(data(1500), 0..5),
+    ) {
+        use pmac_protocol::{ClientCodec, ServerCodec};
+        use tokio_util::codec::{Decoder, Encoder};
+        let mut client = ClientCodec::with_reply_capacity(8192);
+        let mut out = bytes::BytesMut::new();
+        let request = match selector % 4 {
+            0 => Request::get_response(&b"P1..3"[..]).unwrap(),
+            1 => Request::get_mem(0, 64).unwrap(),
+            2 => Request::ctrl_response(2).unwrap(),
+            _ => Request::read_ready(),
+        };
+        client.encode(request, &mut out).unwrap();
+        let mut server = ServerCodec::new();
+        let mut server_buf = bytes::BytesMut::new();
+        for read in &reads {
+            let mut buf = bytes::BytesMut::from(&read[..]);
+            if client.decode(&mut buf).is_err() {
+                break;
+            }
+            server_buf.extend_from_slice(read);
+            while let Ok(Some(_)) = server.decode(&mut server_buf) {}
+            prop_assert!(server_buf.capacity() < 64 * 1024);
+        }
+        let _ = client.decode_eof(&mut bytes::BytesMut::new());
+    }
+
+    #[test]
     fn number_parser_never_panics(bytes in data(40)) {
         let _ = parse_number(&bytes);
         let _ = pmac_protocol::ascii::MotorStatus::parse(&bytes);
