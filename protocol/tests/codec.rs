@@ -10,8 +10,8 @@ use pmac_protocol::ascii::command_lines;
 use pmac_protocol::text::TextReplyBuilder;
 use pmac_protocol::{
     ClientCodec, ClientCodecError, ClientEvent, Continuation, PendingText, PmacError, ReadReady,
-    Reply, Request, RequestCode, RequestError, ServerCodec, ServerCodecError, TextReply,
-    FLUSH_ACK,
+    Reply, Request, RequestCode, RequestError, RequestRef, ServerCodec, ServerCodecError,
+    TextReply, FLUSH_ACK,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_util::codec::{Decoder, Framed};
@@ -85,7 +85,7 @@ async fn client_and_server_codecs_talk() {
     let server = tokio::spawn(serve(server_io));
     let mut client = Framed::new(client_io, ClientCodec::new());
 
-    let (_, reply) = ask(&mut client, Request::flush()).await;
+    let (_, reply) = ask(&mut client, RequestRef::flush()).await;
     assert_eq!(reply, Reply::Byte(FLUSH_ACK));
 
     let (_, reply) = ask(&mut client, Request::get_response(&b"ver"[..]).unwrap()).await;
@@ -112,7 +112,7 @@ async fn client_and_server_codecs_talk() {
         Some(PmacError::DataOrUnrecognizedCommand)
     );
 
-    let (_, reply) = ask(&mut client, Request::read_ready()).await;
+    let (_, reply) = ask(&mut client, RequestRef::read_ready()).await;
     assert_eq!(reply, Reply::ReadReady(ReadReady::new(false)));
 
     drop(client);
@@ -123,8 +123,8 @@ async fn client_and_server_codecs_talk() {
 fn client_codec_keeps_one_request_in_flight() {
     let mut codec = ClientCodec::with_reply_capacity(256);
     let mut out = BytesMut::new();
-    tokio_util::codec::Encoder::encode(&mut codec, Request::flush(), &mut out).unwrap();
-    let second = tokio_util::codec::Encoder::encode(&mut codec, Request::read_ready(), &mut out);
+    tokio_util::codec::Encoder::encode(&mut codec, RequestRef::flush(), &mut out).unwrap();
+    let second = tokio_util::codec::Encoder::encode(&mut codec, RequestRef::read_ready(), &mut out);
     assert!(matches!(
         second,
         Err(ClientCodecError::Busy {
@@ -176,7 +176,10 @@ fn server_codec_bounds_its_buffer_and_names_offsets() {
     let error = ServerCodec::new().decode(&mut garbage).unwrap_err();
     assert!(matches!(
         error,
-        ServerCodecError::Request(RequestError::InvalidRequestType { offset: 0, found: 0x41 })
+        ServerCodecError::Request(RequestError::InvalidRequestType {
+            offset: 0,
+            found: 0x41
+        })
     ));
     // Oversize replies are refused by the encoder.
     let mut out = BytesMut::new();
@@ -189,7 +192,10 @@ fn server_codec_bounds_its_buffer_and_names_offsets() {
 async fn server_replies_go_out_in_one_write_each() {
     let (mut client_io, server_io) = tokio::io::duplex(8192);
     let server = tokio::spawn(serve(server_io));
-    let packet = Request::get_response(&b"ver"[..]).unwrap().to_vec().unwrap();
+    let packet = Request::get_response(&b"ver"[..])
+        .unwrap()
+        .to_vec()
+        .unwrap();
     client_io.write_all(&packet).await.unwrap();
     let mut buf = [0u8; 64];
     let n = client_io.read(&mut buf).await.unwrap();
