@@ -1,6 +1,7 @@
 //! Criterion benchmarks of the model: one RK4 plant step of all eight axes,
 //! one controller period of the plant (10 RK4 steps at the default rates),
-//! and one evaluation of M, C and G of the 6-DOF mechanism.
+//! one evaluation of M, C and G of the 6-DOF mechanism (with M alone as the
+//! baseline), and one trajectory evaluation.
 //!
 //! Run: `cargo bench -p hcm-model --bench plant`. At 10 kHz the simulation
 //! speed factor is 100 µs divided by the time per RK4 step.
@@ -66,5 +67,12 @@ fn model_terms(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, plant_step, model_terms);
+fn trajectory_eval(c: &mut Criterion) {
+    let trajectory = Trajectory::shipped();
+    c.bench_function("trajectory: eval of all 8 axes with derivatives", |b| {
+        b.iter(|| trajectory.eval(black_box(10.3)))
+    });
+}
+
+criterion_group!(benches, plant_step, model_terms, trajectory_eval);
 criterion_main!(benches);
