@@ -1,6 +1,7 @@
 //! The `hcm-gateway` binary: command-line entry point. Each subcommand lives
 //! in its own module under `hcm_gateway::commands`.
 
+use std::io::Write;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -29,7 +30,9 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Simulate(args) => match commands::simulate::execute(&args) {
             Ok(report) => {
-                println!("{report}");
+                // A closed pipe (`| head`) is not an error worth a panic.
+                let mut stdout = std::io::stdout().lock();
+                let _ = writeln!(stdout, "{report}");
                 ExitCode::SUCCESS
             }
             Err(error) => {

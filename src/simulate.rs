@@ -160,8 +160,8 @@ pub struct RunResult {
     pub rmse_after: Option<[f64; AXES]>,
     /// Largest |error| per axis.
     pub max_error: [f64; AXES],
-    /// Chattering of each axis' voltage.
-    pub chattering: [Chattering; AXES],
+    /// The applied voltage of every cycle (after the DAC).
+    pub voltages: Vec<[f64; AXES]>,
     /// Cycles in which some voltage was clamped.
     pub clamped_cycles: usize,
     /// Every cycle, when recorded.
@@ -177,6 +177,9 @@ pub enum SimulateError {
     /// The model's configuration could not be loaded.
     #[error(transparent)]
     Config(#[from] hcm_model::ConfigError),
+    /// The requested simulated time is not a positive number of periods.
+    #[error("duration {0} s: must be a positive number of seconds, at least one control period")]
+    Duration(f64),
     /// The CSV could not be written.
     #[error("{path}: {source}")]
     Io {
@@ -340,6 +343,9 @@ pub fn run(
 
     let period = 1.0 / config.plant.control_rate_hz;
     let duration = options.duration.unwrap_or_else(|| trajectory.duration());
+    if !(duration.is_finite() && duration >= period) {
+        return Err(SimulateError::Duration(duration));
+    }
     let cycles = (duration / period).round() as usize;
     let start = trajectory.eval(0.0);
     let rest = plant.rest_state(&start.q);
@@ -422,10 +428,6 @@ pub fn run(
         plant.advance(&applied, t, period);
     }
 
-    let chattering = std::array::from_fn(|a| {
-        let signal: Vec<f64> = voltages.iter().map(|u| u[a]).collect();
-        chattering::measure(&signal, period, 50.0)
-    });
     Ok(RunResult {
         case: options.case,
         law: options.law,
@@ -435,11 +437,25 @@ pub fn run(
         rmse_before: before.rmse(),
         rmse_after: after.rmse(),
         max_error,
-        chattering,
+        voltages,
         clamped_cycles,
         records,
     })
 }
+
+impl RunResult {
+    /// Chattering of each axis' voltage: total variation per second and the
+    /// RMS above 50 Hz (post-processing, not part of the closed loop).
+    pub fn chattering(&self) -> [Chattering; AXES] {
+        std::array::from_fn(|a| {
+            let signal: Vec<f64> = self.voltages.iter().map(|u| u[a]).collect();
+            chattering::measure(&signal, self.period, CHATTERING_CUTOFF_HZ)
+        })
+    }
+}
+
+/// The cut-off above which voltage content counts as chattering (Hz).
+pub const CHATTERING_CUTOFF_HZ: f64 = 50.0;
 
 /// Writes every recorded cycle of `result` to `dir/case<N>-<law>.csv`.
 pub fn write_csv(result: &RunResult, dir: &Path) -> Result<PathBuf, SimulateError> {

@@ -4,7 +4,7 @@
 
 use hcm_gateway::control::gains::Law;
 use hcm_gateway::simulate::{self, Case, RunOptions, RunResult, AXIS_NAMES, PAPER_TABLE_3};
-use hcm_model::{HcmConfig, Trajectory};
+use hcm_model::{HcmConfig, Sensors, Trajectory};
 
 fn run(case: Case, law: Law) -> RunResult {
     let config = HcmConfig::shipped();
@@ -45,7 +45,7 @@ fn case2_observer_cuts_rmse_to_a_quarter_or_less_on_every_joint_and_chatters_les
     );
     // Chattering, measured: the observer lets the switching term stay small.
     for axis in reported() {
-        let (a, n) = (absmc.chattering[axis], ndo.chattering[axis]);
+        let (a, n) = (absmc.chattering()[axis], ndo.chattering()[axis]);
         assert!(
             n.total_variation_per_second < a.total_variation_per_second
                 && n.rms_above_cutoff < a.rms_above_cutoff,
@@ -61,14 +61,23 @@ fn case1_bc_tracks_like_absmc_ndo_until_the_disturbances_then_ten_times_worse() 
     let ndo = run(Case::One, Law::AbsmcNdo);
     let (bc_before, ndo_before) = (bc.rmse_before.unwrap(), ndo.rmse_before.unwrap());
     let (bc_after, ndo_after) = (bc.rmse_after.unwrap(), ndo.rmse_after.unwrap());
+    // "Alike": within a factor of 2, or apart by less than one encoder count
+    // (near the quantisation floor the ratio of two sub-count RMSEs follows
+    // the gains' static stiffness rather than any tracking difference).
+    let resolution = Sensors::from_config(&HcmConfig::shipped()).position_resolution();
     for axis in reported() {
         let name = AXIS_NAMES[axis];
-        let alike = (bc_before[axis] / ndo_before[axis]).max(ndo_before[axis] / bc_before[axis]);
+        let (b, n) = (bc_before[axis], ndo_before[axis]);
+        let factor = (b / n).max(n / b);
         assert!(
-            alike <= 2.0,
-            "{name}: before 12 s BC {:.3e} vs ABSMC+NDO {:.3e} (factor {alike:.2})",
-            bc_before[axis],
-            ndo_before[axis]
+            factor <= 2.0 || (b - n).abs() <= resolution[axis],
+            "{name}: before 12 s BC {b:.3e} vs ABSMC+NDO {n:.3e} (factor {factor:.2}, one count {:.2e})",
+            resolution[axis]
+        );
+        // And both track: far below the disturbed errors after 12 s.
+        assert!(
+            b.max(n) < 0.05 * ndo_after[axis],
+            "{name}: {b:.2e} / {n:.2e} before 12 s"
         );
     }
     for (axis, name) in AXIS_NAMES.iter().enumerate() {

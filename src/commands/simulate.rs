@@ -169,7 +169,7 @@ fn run_json(result: &RunResult) -> Map<String, Value> {
     object.insert("max_error".into(), per_axis(&result.max_error));
     let chattering: Map<String, Value> = AXIS_NAMES
         .iter()
-        .zip(&result.chattering)
+        .zip(&result.chattering())
         .map(|(n, c)| {
             (
                 n.to_string(),
@@ -287,10 +287,11 @@ fn table_report(results: &[RunResult]) -> String {
     }
 
     out.push_str("\nChattering of u: total variation (V/s) / RMS above 50 Hz (V)\n");
+    let chattering: Vec<_> = results.iter().map(RunResult::chattering).collect();
     for (axis, name) in AXIS_NAMES.iter().enumerate() {
         out.push_str(&format!("{name:<8}"));
-        for r in results {
-            let c = &r.chattering[axis];
+        for (r, c) in results.iter().zip(&chattering) {
+            let c = &c[axis];
             out.push_str(&format!(
                 "  {:>10}: {:>9.1} / {:<9.3e}",
                 display_name(r.law),

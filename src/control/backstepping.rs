@@ -138,10 +138,11 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
     }
 
     fn evaluate(&self, q: &Vector<N>, v: &Vector<N>) -> ModelAt<N> {
+        let (mass, coriolis, gravity) = self.model.terms(q, v);
         ModelAt {
-            mass: self.model.mass_matrix(q),
-            coriolis: self.model.coriolis_matrix(q, v),
-            gravity: self.model.gravity(q),
+            mass,
+            coriolis,
+            gravity,
         }
     }
 
@@ -226,16 +227,14 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
         let (alpha2, alpha2_dot) = match self.config.alpha_dot {
             AlphaDot::Model { step } => {
                 let alpha2 = self.command(&at, &centre, &d1_force);
-                let shifted = |sign: f64| CommandPoint {
-                    q: q + v * (sign * step),
-                    v: v + acceleration * (sign * step),
-                    qd: desired.position + desired.velocity * (sign * step),
-                    vd: desired.velocity + desired.acceleration * (sign * step),
-                    ad: desired.acceleration + desired.jerk * (sign * step),
+                let ahead = CommandPoint {
+                    q: q + v * step,
+                    v: v + acceleration * step,
+                    qd: desired.position + desired.velocity * step,
+                    vd: desired.velocity + desired.acceleration * step,
+                    ad: desired.acceleration + desired.jerk * step,
                 };
-                let ahead = self.command_at(&shifted(1.0), &d1_force);
-                let behind = self.command_at(&shifted(-1.0), &d1_force);
-                (alpha2, (ahead - behind) / (2.0 * step))
+                (alpha2, (self.command_at(&ahead, &d1_force) - alpha2) / step)
             }
             AlphaDot::CommandFilter { bandwidth, damping } => {
                 let raw = self.command(&at, &centre, &d1_force);

@@ -34,25 +34,45 @@ pub fn measure(signal: &[f64], dt: f64, cutoff_hz: f64) -> Chattering {
 
     let (first, last) = (signal[0], signal[n - 1]);
     let slope = (last - first) / (n - 1) as f64;
-    let detrended = |k: usize| signal[k] - first - slope * k as f64;
-    let total: f64 = (0..n).map(|k| detrended(k).powi(2)).sum();
+    let detrended: Vec<f64> = signal
+        .iter()
+        .enumerate()
+        .map(|(k, x)| x - first - slope * k as f64)
+        .collect();
+    let total: f64 = detrended.iter().map(|x| x * x).sum();
 
     // Bins 0..=K lie at or below the cut-off; bins n−K..n mirror them.
     let resolution = 1.0 / (n as f64 * dt);
     let highest = ((cutoff_hz / resolution).floor() as usize).min(n / 2);
+    // Eight bins at a time: independent recurrences the CPU overlaps.
+    const LANES: usize = 8;
     let mut low = 0.0;
-    for bin in 0..=highest {
-        let omega = 2.0 * std::f64::consts::PI * bin as f64 / n as f64;
-        let coefficient = 2.0 * omega.cos();
-        let (mut s1, mut s2) = (0.0, 0.0);
-        for k in 0..n {
-            let s0 = detrended(k) + coefficient * s1 - s2;
-            s2 = s1;
-            s1 = s0;
+    let mut first_bin = 0;
+    while first_bin <= highest {
+        let mut coefficient = [0.0; LANES];
+        for (lane, c) in coefficient.iter_mut().enumerate() {
+            let omega = 2.0 * std::f64::consts::PI * (first_bin + lane) as f64 / n as f64;
+            *c = 2.0 * omega.cos();
         }
-        let power = s1 * s1 + s2 * s2 - coefficient * s1 * s2;
-        let mirrored = bin != 0 && !(n % 2 == 0 && bin == n / 2);
-        low += if mirrored { 2.0 * power } else { power };
+        let (mut s1, mut s2) = ([0.0; LANES], [0.0; LANES]);
+        for x in &detrended {
+            for lane in 0..LANES {
+                let s0 = x + coefficient[lane] * s1[lane] - s2[lane];
+                s2[lane] = s1[lane];
+                s1[lane] = s0;
+            }
+        }
+        for lane in 0..LANES {
+            let bin = first_bin + lane;
+            if bin > highest {
+                break;
+            }
+            let power =
+                s1[lane] * s1[lane] + s2[lane] * s2[lane] - coefficient[lane] * s1[lane] * s2[lane];
+            let mirrored = bin != 0 && !(n % 2 == 0 && bin == n / 2);
+            low += if mirrored { 2.0 * power } else { power };
+        }
+        first_bin += LANES;
     }
     let high = (total - low / n as f64).max(0.0);
     Chattering {

@@ -297,8 +297,8 @@ impl<const N: usize> ControllerGains<N> {
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum AlphaDot {
     /// From the nominal model along the predicted motion (q̈ from the model
-    /// with `d̂1`, `d̂̇ ≈ 0`): a central directional difference of `α2` with a
-    /// time step `step` (s).
+    /// with `d̂1`, `d̂̇ ≈ 0`): a forward directional difference of `α2` with a
+    /// time step `step` (s), one extra evaluation of the model.
     Model {
         /// Time step of the directional difference (s).
         step: f64,
@@ -314,7 +314,7 @@ pub enum AlphaDot {
 
 impl Default for AlphaDot {
     fn default() -> Self {
-        Self::Model { step: 1e-4 }
+        Self::Model { step: 1e-5 }
     }
 }
 

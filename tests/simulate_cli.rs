@@ -1,0 +1,111 @@
+//! `hcm-gateway simulate`'s outputs: the JSON object's keys, the CSV of
+//! every cycle, and the table's form (short runs, so the test stays fast).
+
+use hcm_gateway::commands::simulate::{execute, CaseArg, LawArg, ResistiveArg, SimulateArgs};
+use hcm_gateway::control::EstimatorConfig;
+
+fn args(case: CaseArg) -> SimulateArgs {
+    SimulateArgs {
+        case,
+        controller: None,
+        out: None,
+        json: false,
+        config: None,
+        trajectory: None,
+        duration: Some(0.5),
+        estimator_bandwidth: EstimatorConfig::default().bandwidth,
+        resistive_term: ResistiveArg::Damped,
+    }
+}
+
+#[test]
+fn json_has_case_controller_rmse_and_the_baseline() {
+    let text = execute(&SimulateArgs {
+        json: true,
+        ..args(CaseArg::Two)
+    })
+    .unwrap();
+    let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(value["case"], 2);
+    assert_eq!(value["controller"], "absmc-ndo");
+    let rmse = value["rmse"].as_object().unwrap();
+    for axis in ["l1", "l2", "l3", "l4", "phi1", "phi2", "travel1", "travel2"] {
+        let v = rmse[axis].as_f64().unwrap();
+        assert!(v.is_finite() && v >= 0.0, "{axis}: {v}");
+        assert!(value["chattering"][axis]["total_variation_v_per_s"].is_number());
+    }
+    assert_eq!(value["baseline"]["controller"], "absmc");
+    assert_eq!(value["paper_rmse"]["l1"], 3.4e-5);
+}
+
+#[test]
+fn one_controller_and_a_csv_of_every_cycle() {
+    let dir = std::env::temp_dir().join(format!("hcm-simulate-test-{}", std::process::id()));
+    let run = SimulateArgs {
+        controller: Some(LawArg::Bc),
+        out: Some(dir.clone()),
+        json: true,
+        ..args(CaseArg::One)
+    };
+    let value: serde_json::Value = serde_json::from_str(&execute(&run).unwrap()).unwrap();
+    assert_eq!(value["controller"], "bc");
+    assert!(value.get("baseline").is_none());
+    let csv = std::fs::read_to_string(dir.join("case1-bc.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in [
+        "t",
+        "q_desired_l1",
+        "q_phi1",
+        "i_travel2",
+        "u_l4",
+        "d1_l1",
+        "d1_hat_l1",
+        "d2_phi2",
+        "d2_hat_phi2",
+        "delta_hat_l1",
+    ] {
+        assert!(header.contains(&column), "missing {column}");
+    }
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 500, "one row per 1 ms cycle of 0.5 s");
+    assert!(rows.iter().all(|r| r.split(',').count() == header.len()));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn table_has_the_paper_rows_and_all_axes() {
+    let text = execute(&args(CaseArg::Two)).unwrap();
+    for row in [
+        "First slider",
+        "Second slider",
+        "Active wheel",
+        "travel2",
+        "Chattering",
+        "(paper)",
+    ] {
+        assert!(text.contains(row), "missing {row} in\n{text}");
+    }
+}
+
+#[test]
+fn a_missing_config_file_is_named_in_the_error() {
+    let run = SimulateArgs {
+        config: Some("/nonexistent/hcm.toml".into()),
+        ..args(CaseArg::Two)
+    };
+    let error = execute(&run).unwrap_err().to_string();
+    assert!(error.contains("/nonexistent/hcm.toml"), "{error}");
+}
+
+#[test]
+fn a_bad_duration_is_refused() {
+    for duration in [-1.0, 0.0, f64::NAN] {
+        let run = SimulateArgs {
+            duration: Some(duration),
+            ..args(CaseArg::Two)
+        };
+        let error = execute(&run).unwrap_err().to_string();
+        assert!(error.contains("duration"), "{error}");
+    }
+}
