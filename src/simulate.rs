@@ -12,7 +12,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use hcm_model::{
-    HcmConfig, HcmDynamics, Plant, PlantOptions, Sensors, Trajectory, TravelAxis, Vector, AXES,
+    HcmConfig, HcmDynamics, JointDynamics, Plant, PlantOptions, Sensors, Trajectory, TravelAxis,
+    Vector, AXES,
 };
 use serde::Serialize;
 
@@ -21,6 +22,7 @@ use crate::control::gains::{paper_hcm, single_joint, Law};
 use crate::control::{
     BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired,
     EstimatorConfig, GainError, Measurement, Output, PerJoint, ResistiveTerm, StateEstimator,
+    Switching,
 };
 
 /// Axis names in the model's order.
@@ -76,6 +78,11 @@ pub struct RunOptions {
     pub estimator: EstimatorConfig,
     /// The voltage law's resistive term.
     pub resistive_term: ResistiveTerm,
+    /// Initial switching gain `δ̂(0)` of the sliding laws (A/s; the paper
+    /// does not give it).
+    pub delta_initial: f64,
+    /// The switching function of the sliding laws (the paper's `sgn` by default).
+    pub switching: Switching,
 }
 
 impl RunOptions {
@@ -88,6 +95,8 @@ impl RunOptions {
             record: false,
             estimator: EstimatorConfig::default(),
             resistive_term: ResistiveTerm::default(),
+            delta_initial: 0.0,
+            switching: Switching::Sign,
         }
     }
 }
@@ -277,6 +286,37 @@ impl AxisControllers {
         (u, o6, [o7, o8])
     }
 
+    /// Sets `δ̂(0)` and the switching function of the sliding laws on every
+    /// axis and restarts them (BC has neither).
+    pub fn set_sliding_options(
+        &mut self,
+        delta_initial: f64,
+        switching: Switching,
+    ) -> Result<(), GainError> {
+        fn with<D: JointDynamics<N>, const N: usize>(
+            c: &mut BacksteppingController<D, N>,
+            delta_initial: f64,
+            switching: Switching,
+        ) -> Result<(), GainError> {
+            let mut config = *c.config();
+            match &mut config.gains {
+                ControllerGains::Bc(_) => return Ok(()),
+                ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
+                    g.delta_initial = delta_initial;
+                    g.switching = switching;
+                }
+            }
+            c.set_config(config)?;
+            c.reset();
+            Ok(())
+        }
+        with(&mut self.hcm, delta_initial, switching)?;
+        for axis in &mut self.travel {
+            with(axis, delta_initial, switching)?;
+        }
+        Ok(())
+    }
+
     /// Tells the controllers which voltages the DAC really produced.
     pub fn applied(&mut self, u: &[f64; AXES]) {
         self.hcm
@@ -339,6 +379,7 @@ pub fn run(
         config.drive.voltage_limit,
         options.resistive_term,
     )?;
+    controllers.set_sliding_options(options.delta_initial, options.switching)?;
     let mut estimator = StateEstimator::<AXES>::new(options.estimator);
 
     let period = 1.0 / config.plant.control_rate_hz;

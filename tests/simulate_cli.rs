@@ -15,6 +15,8 @@ fn args(case: CaseArg) -> SimulateArgs {
         duration: Some(0.5),
         estimator_bandwidth: EstimatorConfig::default().bandwidth,
         resistive_term: ResistiveArg::Damped,
+        delta_initial: 0.0,
+        boundary_layer: None,
     }
 }
 
@@ -108,4 +110,24 @@ fn a_bad_duration_is_refused() {
         let error = execute(&run).unwrap_err().to_string();
         assert!(error.contains("duration"), "{error}");
     }
+}
+
+#[test]
+fn a_zero_boundary_layer_is_refused() {
+    let run = SimulateArgs {
+        boundary_layer: Some(0.0),
+        ..args(CaseArg::Two)
+    };
+    let error = execute(&run).unwrap_err().to_string();
+    assert!(error.contains("switching.width"), "{error}");
+}
+
+#[test]
+fn a_negative_initial_switching_gain_is_refused() {
+    let run = SimulateArgs {
+        delta_initial: -1.0,
+        ..args(CaseArg::Two)
+    };
+    let error = execute(&run).unwrap_err().to_string();
+    assert!(error.contains("delta_initial"), "{error}");
 }

@@ -9,7 +9,7 @@ use hcm_model::{HcmConfig, Trajectory};
 use serde_json::{json, Map, Value};
 
 use crate::control::gains::Law;
-use crate::control::{EstimatorConfig, ResistiveTerm};
+use crate::control::{EstimatorConfig, ResistiveTerm, Switching};
 use crate::simulate::{
     self, Case, RunOptions, RunResult, SimulateError, AXIS_NAMES, PAPER_TABLE_3,
 };
@@ -68,6 +68,13 @@ pub struct SimulateArgs {
     /// electrical pole; `paper` R·i is eq. (36) as printed.
     #[arg(long, value_enum, default_value_t = ResistiveArg::Damped)]
     pub resistive_term: ResistiveArg,
+    /// Initial switching gain δ̂(0) of ABSMC and ABSMC+NDO (A/s; the paper
+    /// does not give it).
+    #[arg(long, value_name = "AMPS_PER_S", default_value_t = 0.0)]
+    pub delta_initial: f64,
+    /// Replace sgn(s) by the boundary layer sat(s/WIDTH), WIDTH in A.
+    #[arg(long, value_name = "AMPS")]
+    pub boundary_layer: Option<f64>,
 }
 
 /// The voltage law's resistive term.
@@ -127,6 +134,11 @@ pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
             resistive_term: match args.resistive_term {
                 ResistiveArg::Damped => ResistiveTerm::Damped,
                 ResistiveArg::Paper => ResistiveTerm::Paper,
+            },
+            delta_initial: args.delta_initial,
+            switching: match args.boundary_layer {
+                Some(width) => Switching::Saturation { width },
+                None => Switching::Sign,
             },
             ..RunOptions::new(case, law)
         };
@@ -224,14 +236,14 @@ fn table_report(results: &[RunResult]) -> String {
         _ => "-".into(),
     };
 
-    out.push_str("RMSE (Table 3 form)");
+    out.push_str(&format!("{:<25}", "RMSE (Table 3 form)"));
     for r in results {
         out.push_str(&format!("  {:>11} {:>9}", display_name(r.law), "(paper)"));
     }
     out.push('\n');
     for row in &PAPER_TABLE_3 {
         let label = format!("{} ({}, {})", row.0, AXIS_NAMES[row.1], unit(row.1));
-        out.push_str(&format!("{label:<19}"));
+        out.push_str(&format!("{label:<25}"));
         for r in results {
             out.push_str(&format!(
                 "  {:>11.3e} {:>9}",
