@@ -90,44 +90,65 @@ fn table_has_the_paper_rows_and_all_axes() {
     }
 }
 
-#[test]
-fn a_missing_config_file_is_named_in_the_error() {
-    let run = SimulateArgs {
-        config: Some("/nonexistent/hcm.toml".into()),
-        ..args(CaseArg::Two)
-    };
+/// Runs `run`, expects it refused with an error mentioning `needle`.
+fn assert_refused(run: SimulateArgs, needle: &str) {
     let error = execute(&run).unwrap_err().to_string();
-    assert!(error.contains("/nonexistent/hcm.toml"), "{error}");
+    assert!(error.contains(needle), "expected `{needle}` in: {error}");
 }
 
 #[test]
-fn a_bad_duration_is_refused() {
-    for duration in [-1.0, 0.0, f64::NAN] {
-        let run = SimulateArgs {
-            duration: Some(duration),
+fn bad_options_are_refused_with_a_clear_error() {
+    let config = Some("/nonexistent/hcm.toml".into());
+    assert_refused(
+        SimulateArgs {
+            config,
             ..args(CaseArg::Two)
-        };
-        let error = execute(&run).unwrap_err().to_string();
-        assert!(error.contains("duration"), "{error}");
+        },
+        "/nonexistent/hcm.toml",
+    );
+    for duration in [-1.0, 0.0, f64::NAN] {
+        assert_refused(
+            SimulateArgs {
+                duration: Some(duration),
+                ..args(CaseArg::Two)
+            },
+            "duration",
+        );
     }
+    assert_refused(
+        SimulateArgs {
+            boundary_layer: Some(0.0),
+            ..args(CaseArg::Two)
+        },
+        "switching.width",
+    );
+    assert_refused(
+        SimulateArgs {
+            delta_initial: -1.0,
+            ..args(CaseArg::Two)
+        },
+        "delta_initial",
+    );
+    assert_refused(
+        SimulateArgs {
+            estimator_bandwidth: 0.0,
+            ..args(CaseArg::Two)
+        },
+        "estimator.bandwidth",
+    );
 }
 
+/// The configuration example in docs/control.md is valid and is the paper's
+/// ABSMC+NDO.
 #[test]
-fn a_zero_boundary_layer_is_refused() {
-    let run = SimulateArgs {
-        boundary_layer: Some(0.0),
-        ..args(CaseArg::Two)
-    };
-    let error = execute(&run).unwrap_err().to_string();
-    assert!(error.contains("switching.width"), "{error}");
-}
-
-#[test]
-fn a_negative_initial_switching_gain_is_refused() {
-    let run = SimulateArgs {
-        delta_initial: -1.0,
-        ..args(CaseArg::Two)
-    };
-    let error = execute(&run).unwrap_err().to_string();
-    assert!(error.contains("delta_initial"), "{error}");
+fn the_documented_controller_configuration_parses() {
+    use hcm_gateway::control::gains::{paper_hcm, Law};
+    use hcm_gateway::control::ControllerConfig;
+    let doc =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/control.md")).unwrap();
+    let start = doc.find("```toml\n").expect("a toml block") + "```toml\n".len();
+    let end = start + doc[start..].find("```").unwrap();
+    let config: ControllerConfig<6> = toml::from_str(&doc[start..end]).unwrap();
+    config.validate().unwrap();
+    assert_eq!(config.gains, paper_hcm(Law::AbsmcNdo));
 }
