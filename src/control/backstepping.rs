@@ -186,6 +186,63 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
 
 impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingController<D, N> {
     fn step(&mut self, measured: &Measurement<N>, desired: &Desired<N>, dt: f64) -> Output<N> {
+        let finite = |v: &Vector<N>| v.iter().all(|x| x.is_finite());
+        let inputs_finite = [
+            &measured.position,
+            &measured.velocity,
+            &measured.current,
+            &desired.position,
+            &desired.velocity,
+            &desired.acceleration,
+            &desired.jerk,
+        ]
+        .into_iter()
+        .all(finite);
+        if !(inputs_finite && dt.is_finite() && dt > 0.0) {
+            return self.reject();
+        }
+        // Work on a copy of the state so a non-finite result leaves it intact.
+        let saved = (self.ndo, self.delta, self.filter);
+        let output = self.compute(measured, desired, dt);
+        if finite(&output.voltage) && finite(&output.diagnostics.delta_hat) {
+            self.applied = output.voltage;
+            output
+        } else {
+            (self.ndo, self.delta, self.filter) = saved;
+            self.reject()
+        }
+    }
+
+    fn applied_voltage(&mut self, voltage: &Vector<N>) {
+        self.applied = *voltage;
+    }
+
+    fn reset(&mut self) {
+        if let Some(ndo) = &mut self.ndo {
+            ndo.reset();
+        }
+        self.delta = Vector::repeat(self.sliding().map_or(0.0, |g| g.delta_initial));
+        self.applied = Vector::zeros();
+        self.filter = None;
+    }
+}
+
+impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
+    /// A cycle whose inputs or result were not finite: 0 V, nothing updated.
+    fn reject(&mut self) -> Output<N> {
+        self.applied = Vector::zeros();
+        if let Some(ndo) = &mut self.ndo {
+            ndo.forget_sample();
+        }
+        Output {
+            voltage: Vector::zeros(),
+            diagnostics: Diagnostics::rejected(self.delta),
+        }
+    }
+
+    /// The law for one cycle with finite inputs; updates the observer, δ̂ and
+    /// the command filter.
+    fn compute(&mut self, measured: &Measurement<N>, desired: &Desired<N>, dt: f64) -> Output<N> {
         let (q, v, i) = (measured.position, measured.velocity, measured.current);
         let at = self.evaluate(&q, &v);
 
@@ -300,8 +357,6 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
                 }
             }
         }
-        self.applied = voltage;
-
         Output {
             voltage,
             diagnostics: Diagnostics {
@@ -315,20 +370,131 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
                 delta_hat: self.delta,
                 unclamped_voltage: unclamped,
                 clamped,
+                rejected: false,
             },
         }
     }
+}
 
-    fn applied_voltage(&mut self, voltage: &Vector<N>) {
-        self.applied = *voltage;
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::gains::{paper_hcm, single_joint, Law};
+    use crate::control::PerJoint;
+    use hcm_model::MotorSet;
+
+    /// A slider-like 1-DOF mass with the paper's slider motor.
+    struct Mass(MotorSet<1>);
+
+    impl Mass {
+        fn new() -> Self {
+            Mass(MotorSet {
+                torque_gain: Vector::<1>::new(353.1),
+                inductance: Vector::<1>::new(2.87e-3),
+                resistance: Vector::<1>::new(1.638),
+                back_emf: Vector::<1>::new(58.87),
+            })
+        }
     }
 
-    fn reset(&mut self) {
-        if let Some(ndo) = &mut self.ndo {
-            ndo.reset();
+    impl JointDynamics<1> for Mass {
+        fn mass_matrix(&self, _q: &Vector<1>) -> Matrix<1> {
+            Matrix::<1>::new(80.0)
         }
-        self.delta = Vector::repeat(self.sliding().map_or(0.0, |g| g.delta_initial));
-        self.applied = Vector::zeros();
-        self.filter = None;
+        fn coriolis_matrix(&self, _q: &Vector<1>, _qd: &Vector<1>) -> Matrix<1> {
+            Matrix::<1>::zeros()
+        }
+        fn gravity(&self, _q: &Vector<1>) -> Vector<1> {
+            Vector::<1>::new(300.0)
+        }
+        fn motors(&self) -> &MotorSet<1> {
+            &self.0
+        }
+    }
+
+    fn controller(law: Law) -> BacksteppingController<Mass, 1> {
+        let gains = single_joint(&paper_hcm(law), 0);
+        BacksteppingController::new(
+            Mass::new(),
+            ControllerConfig::new(gains, PerJoint::splat(48.0)),
+        )
+        .unwrap()
+    }
+
+    fn at(q: f64) -> Measurement<1> {
+        Measurement {
+            position: Vector::<1>::new(q),
+            velocity: Vector::<1>::zeros(),
+            current: Vector::<1>::new(0.85),
+        }
+    }
+
+    #[test]
+    fn non_finite_inputs_give_zero_volts_and_leave_the_state_alone() {
+        let mut c = controller(Law::AbsmcNdo);
+        let desired = Desired::hold(Vector::<1>::new(0.01));
+        for _ in 0..50 {
+            c.step(&at(0.0), &desired, 1e-3);
+        }
+        let before = c.step(&at(0.0), &desired, 1e-3);
+        let mut bad = at(0.0);
+        bad.velocity[0] = f64::NAN;
+        for (m, dt) in [(bad, 1e-3), (at(0.0), f64::NAN), (at(0.0), 0.0)] {
+            let out = c.step(&m, &desired, dt);
+            assert!(out.diagnostics.rejected);
+            assert_eq!(out.voltage, Vector::<1>::zeros());
+            assert_eq!(out.diagnostics.delta_hat, before.diagnostics.delta_hat);
+        }
+        let mut wild = desired;
+        wild.jerk[0] = f64::INFINITY;
+        assert!(c.step(&at(0.0), &wild, 1e-3).diagnostics.rejected);
+        // The observer kept its estimate and carries on.
+        let after = c.step(&at(0.0), &desired, 1e-3);
+        assert!(!after.diagnostics.rejected);
+        assert!(after.voltage[0].is_finite());
+        assert!((after.diagnostics.d1_hat[0] - before.diagnostics.d1_hat[0]).abs() < 1.0);
+    }
+
+    #[test]
+    fn gains_are_swapped_at_run_time_and_invalid_ones_refused() {
+        let mut c = controller(Law::AbsmcNdo);
+        let desired = Desired::hold(Vector::<1>::new(0.01));
+        let mut last = None;
+        for _ in 0..100 {
+            last = Some(c.step(&at(0.0), &desired, 1e-3));
+        }
+        let delta = last.unwrap().diagnostics.delta_hat;
+        assert!(delta[0] > 0.0);
+
+        let mut config = *c.config();
+        let ControllerGains::AbsmcNdo { sliding, .. } = &mut config.gains else {
+            unreachable!()
+        };
+        sliding.h.0[0] = -3.0;
+        assert!(c.set_config(config).is_err());
+        assert_eq!(c.config().gains, single_joint(&paper_hcm(Law::AbsmcNdo), 0));
+
+        let mut config = *c.config();
+        let ControllerGains::AbsmcNdo { sliding, .. } = &mut config.gains else {
+            unreachable!()
+        };
+        sliding.h.0[0] = 6.0;
+        c.set_config(config).unwrap();
+        let out = c.step(&at(0.0), &desired, 1e-3);
+        assert!(
+            out.diagnostics.delta_hat[0] >= delta[0],
+            "δ̂ kept across the swap"
+        );
+
+        // Switching the law to BC drops the observer; back to NDO starts it anew.
+        c.set_config(ControllerConfig::new(
+            single_joint(&paper_hcm(Law::Bc), 0),
+            PerJoint::splat(48.0),
+        ))
+        .unwrap();
+        assert_eq!(
+            c.step(&at(0.0), &desired, 1e-3).diagnostics.d1_hat,
+            Vector::<1>::zeros()
+        );
     }
 }

@@ -84,6 +84,28 @@ pub struct Diagnostics<const N: usize> {
     pub unclamped_voltage: Vector<N>,
     /// Joints whose voltage was clamped this cycle.
     pub clamped: [bool; N],
+    /// The inputs (measurement, trajectory, period) or the law's result were
+    /// not finite: the controller output 0 V and kept its state unchanged.
+    pub rejected: bool,
+}
+
+impl<const N: usize> Diagnostics<N> {
+    /// All-zero diagnostics for a rejected cycle, keeping `δ̂`.
+    pub fn rejected(delta_hat: Vector<N>) -> Self {
+        Self {
+            z1: Vector::zeros(),
+            z2: Vector::zeros(),
+            z3: Vector::zeros(),
+            s: Vector::zeros(),
+            current_command: Vector::zeros(),
+            d1_hat: Vector::zeros(),
+            d2_hat: Vector::zeros(),
+            delta_hat,
+            unclamped_voltage: Vector::zeros(),
+            clamped: [false; N],
+            rejected: true,
+        }
+    }
 }
 
 /// One cycle's result: the voltages to apply and what led to them.

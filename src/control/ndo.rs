@@ -98,6 +98,12 @@ impl<const N: usize> MomentumObserver<N> {
         self.previous = None;
         self.estimate = Vector::zeros();
     }
+
+    /// Forgets the last sample but keeps the estimate (after a gap in the
+    /// samples, the next one starts a new interval).
+    pub fn forget_sample(&mut self) {
+        self.previous = None;
+    }
 }
 
 /// Both channels: `d1` (force channel, gain `p2`) and `d2` (voltage channel,
@@ -219,6 +225,13 @@ impl<const N: usize> Ndo<N> {
     pub fn reset(&mut self) {
         self.mechanical.reset();
         self.electrical.reset();
+        self.previous = None;
+    }
+
+    /// Forgets the last sample but keeps the estimates (a skipped cycle).
+    pub fn forget_sample(&mut self) {
+        self.mechanical.forget_sample();
+        self.electrical.forget_sample();
         self.previous = None;
     }
 }
