@@ -5,7 +5,8 @@
 //! (±32767 ↔ ±dac_full_scale_volts, times the amplifier gain at the motor).
 //!
 //! Encoder counts here are unwrapped integers; the UMAC's 24-bit counter is
-//! their low 24 bits (see [`Sensors::wrap_24`]).
+//! their low 24 bits ([`Sensors::wrap_24`]), and [`Sensors::unwrap_24`]
+//! extends a reading back given the previous unwrapped count.
 
 use crate::config::{HcmConfig, AXES};
 
@@ -58,6 +59,16 @@ impl Sensors {
         } else {
             low
         }
+    }
+
+    /// Extends a 24-bit counter reading to the unwrapped count nearest to
+    /// `previous` (the last unwrapped count): correct while the axis moves
+    /// less than 2²³ counts between readings (0.64 m on a slider at the
+    /// shipped resolution).
+    pub fn unwrap_24(previous: i64, raw: i32) -> i64 {
+        let delta = i64::from(raw) - previous;
+        let step = Self::wrap_24(delta);
+        previous + i64::from(step)
     }
 
     /// ADC counts of armature currents `i` (nearest count, saturating at ±32767).

@@ -63,3 +63,26 @@ fn dac_counts_scale_by_the_amplifier_gain() {
     let back = s.voltages_from_dac(&counts);
     assert!((back[3] - 1.0).abs() <= 0.5 * full / FULL_SCALE_COUNT);
 }
+
+#[test]
+fn unwrapping_follows_the_counter_across_its_wrap() {
+    // A slider moving steadily through several wraps of the 24-bit counter.
+    let mut unwrapped: i64 = 0x7F_FF00;
+    let mut truth: i64 = unwrapped;
+    for _ in 0..200_000 {
+        truth += 1_000;
+        let raw = Sensors::wrap_24(truth);
+        unwrapped = Sensors::unwrap_24(unwrapped, raw);
+        assert_eq!(unwrapped, truth);
+    }
+    // And backwards, through zero and negative counts.
+    for _ in 0..400_000 {
+        truth -= 997;
+        unwrapped = Sensors::unwrap_24(unwrapped, Sensors::wrap_24(truth));
+        assert_eq!(unwrapped, truth);
+    }
+    assert!(
+        truth < -(1 << 24),
+        "the test crossed the wrap in both directions"
+    );
+}
