@@ -17,6 +17,23 @@ use crate::kinematics::{LiftGeometry, SideState, SIDE_JOINTS};
 /// A row of a planar Jacobian over the six joints.
 type Row = nalgebra::RowSVector<f64, 6>;
 
+/// The rows of the configuration-dependent Jacobians (see
+/// [`HcmDynamics::mass_and_coriolis`]).
+struct JacobianRows {
+    /// Each side's apex `∂z/∂q`.
+    apex_z: [Row; 2],
+    /// Its time derivative.
+    apex_z_dot: [Row; 2],
+    /// Payload centre's `∂X/∂q`.
+    payload_x: Row,
+    /// Its time derivative.
+    payload_x_dot: Row,
+    /// Payload centre's `∂Z/∂q`.
+    payload_z: Row,
+    /// Its time derivative.
+    payload_z_dot: Row,
+}
+
 /// The lifting-turnover mechanism's rigid-body model and its six motors.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HcmDynamics {
@@ -132,25 +149,16 @@ impl HcmDynamics {
         self.mass_and_coriolis_of(&self.sides(q, qd), q, qd)
     }
 
-    fn mass_and_coriolis_of(
-        &self,
-        sides: &[SideState; 2],
-        q: &Vector<6>,
-        qd: &Vector<6>,
-    ) -> (Matrix<6>, Matrix<6>) {
-        let mut m = self.constant_mass;
-        let mut c = Matrix::<6>::zeros();
-        let mut z_rows = [Row::zeros(); 2];
-        let mut z_dot_rows = [Row::zeros(); 2];
+    /// The configuration-dependent Jacobian rows and their time derivatives.
+    fn rows(&self, sides: &[SideState; 2], q: &Vector<6>, qd: &Vector<6>) -> JacobianRows {
+        let mut apex_z = [Row::zeros(); 2];
+        let mut apex_z_dot = [Row::zeros(); 2];
         for (side, (st, (ia, ib, _))) in sides.iter().zip(SIDE_JOINTS).enumerate() {
             // Apex z = −d(s), s = s0 + (l_b − l_a)/2.
-            z_rows[side][ia] = st.dd_ds / 2.0;
-            z_rows[side][ib] = -st.dd_ds / 2.0;
-            z_dot_rows[side][ia] = st.d2d_ds2 * st.s_dot / 2.0;
-            z_dot_rows[side][ib] = -st.d2d_ds2 * st.s_dot / 2.0;
-            let mu = self.vertical_mass[side];
-            m += z_rows[side].transpose() * z_rows[side] * mu;
-            c += z_rows[side].transpose() * z_dot_rows[side] * mu;
+            apex_z[side][ia] = st.dd_ds / 2.0;
+            apex_z[side][ib] = -st.dd_ds / 2.0;
+            apex_z_dot[side][ia] = st.d2d_ds2 * st.s_dot / 2.0;
+            apex_z_dot[side][ib] = -st.d2d_ds2 * st.s_dot / 2.0;
         }
         // Payload centre of mass: the apexes' midpoint offset by the
         // eccentricity e at β = (φ1 + φ2)/2: X = x̄_c + e sin β, Z = z̄ − e cos β.
@@ -158,22 +166,74 @@ impl HcmDynamics {
         let beta_dot = (qd[4] + qd[5]) / 2.0;
         let (sin_b, cos_b) = beta.sin_cos();
         let e = self.eccentricity;
-        let mut x_row = Row::from_element(0.25);
-        x_row[4] = e * cos_b / 2.0;
-        x_row[5] = e * cos_b / 2.0;
-        let mut x_dot_row = Row::zeros();
-        x_dot_row[4] = -e * sin_b * beta_dot / 2.0;
-        x_dot_row[5] = x_dot_row[4];
-        let mut z_row = (z_rows[0] + z_rows[1]) / 2.0;
-        z_row[4] = e * sin_b / 2.0;
-        z_row[5] = z_row[4];
-        let mut z_dot_row = (z_dot_rows[0] + z_dot_rows[1]) / 2.0;
-        z_dot_row[4] = e * cos_b * beta_dot / 2.0;
-        z_dot_row[5] = z_dot_row[4];
-        let mp = self.payload_mass;
-        m += (x_row.transpose() * x_row + z_row.transpose() * z_row) * mp;
-        c += (x_row.transpose() * x_dot_row + z_row.transpose() * z_dot_row) * mp;
+        let mut payload_x = Row::from_element(0.25);
+        payload_x[4] = e * cos_b / 2.0;
+        payload_x[5] = payload_x[4];
+        let mut payload_x_dot = Row::zeros();
+        payload_x_dot[4] = -e * sin_b * beta_dot / 2.0;
+        payload_x_dot[5] = payload_x_dot[4];
+        let mut payload_z = (apex_z[0] + apex_z[1]) / 2.0;
+        payload_z[4] = e * sin_b / 2.0;
+        payload_z[5] = payload_z[4];
+        let mut payload_z_dot = (apex_z_dot[0] + apex_z_dot[1]) / 2.0;
+        payload_z_dot[4] = e * cos_b * beta_dot / 2.0;
+        payload_z_dot[5] = payload_z_dot[4];
+        JacobianRows {
+            apex_z,
+            apex_z_dot,
+            payload_x,
+            payload_x_dot,
+            payload_z,
+            payload_z_dot,
+        }
+    }
+
+    fn mass_and_coriolis_of(
+        &self,
+        sides: &[SideState; 2],
+        q: &Vector<6>,
+        qd: &Vector<6>,
+    ) -> (Matrix<6>, Matrix<6>) {
+        let r = self.rows(sides, q, qd);
+        let m = self.mass_of(&r);
+        let mut c = Matrix::<6>::zeros();
+        for side in 0..2 {
+            c += r.apex_z[side].transpose() * r.apex_z_dot[side] * self.vertical_mass[side];
+        }
+        c += (r.payload_x.transpose() * r.payload_x_dot
+            + r.payload_z.transpose() * r.payload_z_dot)
+            * self.payload_mass;
         (m, c)
+    }
+
+    /// `M` from the rows.
+    fn mass_of(&self, r: &JacobianRows) -> Matrix<6> {
+        let mut m = self.constant_mass;
+        for side in 0..2 {
+            m += r.apex_z[side].transpose() * r.apex_z[side] * self.vertical_mass[side];
+        }
+        m += (r.payload_x.transpose() * r.payload_x + r.payload_z.transpose() * r.payload_z)
+            * self.payload_mass;
+        m
+    }
+
+    /// `M(q)` and the bias force `C(q, q̇) q̇ + G(q)`, with `C q̇` formed as a
+    /// vector (`Σ m Jᵀ (J̇ q̇)`) rather than through the matrix: what forward
+    /// dynamics needs, at less cost.
+    pub fn mass_and_bias(&self, q: &Vector<6>, qd: &Vector<6>) -> (Matrix<6>, Vector<6>) {
+        let sides = self.sides(q, qd);
+        let r = self.rows(&sides, q, qd);
+        let m = self.mass_of(&r);
+        let mut bias = self.gravity_of(&sides, q);
+        for side in 0..2 {
+            let rate = r.apex_z_dot[side].dot(&qd.transpose());
+            bias += r.apex_z[side].transpose() * (self.vertical_mass[side] * rate);
+        }
+        let x_rate = r.payload_x_dot.dot(&qd.transpose());
+        let z_rate = r.payload_z_dot.dot(&qd.transpose());
+        bias += (r.payload_x.transpose() * x_rate + r.payload_z.transpose() * z_rate)
+            * self.payload_mass;
+        (m, bias)
     }
 
     /// Potential energy `V(q)`: gravity plus the tie springs (J). Zero at the
@@ -206,8 +266,8 @@ impl HcmDynamics {
 
     /// Inverse dynamics: the joint forces `M q̈ + C q̇ + G` (N, N·m).
     pub fn inverse_dynamics(&self, q: &Vector<6>, qd: &Vector<6>, qdd: &Vector<6>) -> Vector<6> {
-        let (m, c, g) = self.terms(q, qd);
-        m * qdd + c * qd + g
+        let (m, bias) = self.mass_and_bias(q, qd);
+        m * qdd + bias
     }
 
     /// Forward dynamics: `q̈ = M⁻¹ (f − C q̇ − G)` for joint forces `f`.
@@ -218,8 +278,8 @@ impl HcmDynamics {
         qd: &Vector<6>,
         f: &Vector<6>,
     ) -> Option<Vector<6>> {
-        let (m, c, g) = self.terms(q, qd);
-        let rhs = f - c * qd - g;
+        let (m, bias) = self.mass_and_bias(q, qd);
+        let rhs = f - bias;
         let cholesky = m.cholesky()?;
         Some(cholesky.solve(&rhs))
     }

@@ -249,3 +249,18 @@ fn terms_equal_the_three_separate_evaluations() {
         (axis.effective_mass(), 0.0, 0.0)
     );
 }
+
+#[test]
+fn mass_and_bias_equal_m_and_c_qdot_plus_g() {
+    let (config, model) = model();
+    let mut rng = SplitMix64::new(7);
+    for _ in 0..200 {
+        let q = random_q(&mut rng, &config);
+        let qd = random_qd(&mut rng);
+        let (m, c, g) = model.terms(&q, &qd);
+        let (m2, bias) = model.mass_and_bias(&q, &qd);
+        assert_eq!(m, m2);
+        let expected = c * qd + g;
+        assert!((bias - expected).abs().max() <= 1e-12 * expected.abs().max().max(1.0));
+    }
+}
