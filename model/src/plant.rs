@@ -241,6 +241,11 @@ impl Plant {
         &self.true_hcm
     }
 
+    /// The true (deviated) travel axis of `side` (0 left, 1 right).
+    pub fn true_travel(&self, side: usize) -> &TravelAxis {
+        &self.true_travel[side]
+    }
+
     /// The disturbance model in use.
     pub fn disturbances(&self) -> &Disturbances {
         &self.disturbances
