@@ -60,6 +60,9 @@ pub struct PlantOptions {
     /// Time from which eqs. (43)–(45) act (s): 0 for case 2, 12 for case 1,
     /// `f64::INFINITY` for never.
     pub disturbance_on_at: f64,
+    /// Time from which the machine is the deviated one (s); before it the
+    /// plant is the nominal model. 0 = always deviated.
+    pub deviation_on_at: f64,
     /// Friction acts from t = 0 regardless of `disturbance_on_at`.
     pub friction_always_on: bool,
     /// Hard stops beyond the limit switches (spring-damper contact).
@@ -76,16 +79,19 @@ impl PlantOptions {
             deviation: config.plant.deviation,
             pattern: DeviationPattern::Adverse,
             disturbance_on_at: 0.0,
+            deviation_on_at: 0.0,
             friction_always_on: false,
             hard_stops: true,
             saturate_voltage: true,
         }
     }
 
-    /// The paper's case 1: disturbances switched on at 12 s.
+    /// The paper's case 1: disturbances switched on at 12 s, and with them
+    /// the parameter deviation (part of the lumped disturbances of eq. 4).
     pub fn case1(config: &HcmConfig) -> Self {
         Self {
             disturbance_on_at: 12.0,
+            deviation_on_at: 12.0,
             ..Self::from_config(config)
         }
     }
@@ -165,6 +171,7 @@ pub struct Plant {
     true_hcm: HcmDynamics,
     true_travel: [TravelAxis; 2],
     disturbances: Disturbances,
+    deviation_on_at: f64,
     hard_stops: Option<HardStops>,
     voltage_limit: Option<f64>,
     step: f64,
@@ -188,6 +195,7 @@ impl Plant {
                 options.disturbance_on_at,
                 options.friction_always_on,
             ),
+            deviation_on_at: options.deviation_on_at,
             hard_stops: options.hard_stops.then(|| HardStops::from_config(config)),
             voltage_limit: options
                 .saturate_voltage
@@ -209,12 +217,18 @@ impl Plant {
         self.state = state;
     }
 
-    /// A state at rest at `q` whose currents hold the true machine against
-    /// gravity and the tie springs (so a run can start without a transient).
+    /// A state at rest at `q` whose currents hold the machine acting at
+    /// t = 0 (deviated unless `deviation_on_at` > 0) against gravity and the
+    /// tie springs, so a run can start without a transient.
     pub fn rest_state(&self, q: &Vector<AXES>) -> PlantState {
         let q6: Vector<6> = q.fixed_rows::<6>(0).into_owned();
-        let holding = self.true_hcm.gravity(&q6);
-        let gain = self.true_hcm.motors().torque_gain;
+        let machine = if self.deviation_on_at <= 0.0 {
+            &self.true_hcm
+        } else {
+            &self.nominal_hcm
+        };
+        let holding = machine.gravity(&q6);
+        let gain = machine.motors().torque_gain;
         let mut i = Vector::<AXES>::zeros();
         for k in 0..6 {
             i[k] = holding[k] / gain[k];
@@ -333,16 +347,21 @@ impl Plant {
             q: x.qd,
             ..PlantState::default()
         };
+        let deviated = t >= self.deviation_on_at;
+        let (hcm, travel) = if deviated {
+            (&self.true_hcm, &self.true_travel)
+        } else {
+            (&self.nominal_hcm, &self.nominal_travel)
+        };
         // The HCM joints.
-        let motors = self.true_hcm.motors();
+        let motors = hcm.motors();
         let mut force = Vector::<6>::zeros();
         for k in 0..6 {
             force[k] = motors.torque_gain[k] * x.i[k] + d1_external[k] + contact[k];
         }
         // M is positive definite for every valid parameter set (carriage and
         // rotor terms on the diagonal); a failure would be a model defect.
-        let qdd6 = self
-            .true_hcm
+        let qdd6 = hcm
             .forward_dynamics(&q6, &qd6, &force)
             .unwrap_or_else(Vector::<6>::zeros);
         for k in 0..6 {
@@ -353,7 +372,7 @@ impl Plant {
                 / motors.inductance[k];
         }
         // The travel axes.
-        for (side, axis) in self.true_travel.iter().enumerate() {
+        for (side, axis) in travel.iter().enumerate() {
             let k = 6 + side;
             let m = axis.motors();
             let f = m.torque_gain[0] * x.i[k] + d1_external[k] + contact[k];

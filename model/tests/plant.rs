@@ -349,3 +349,26 @@ fn plant_resistance(config: &HcmConfig, k: usize) -> f64 {
         config.motors.wheel.resistance
     }
 }
+
+#[test]
+fn case_1_is_the_nominal_machine_until_the_switch_on() {
+    let config = HcmConfig::shipped();
+    let mut plant = Plant::new(&config, PlantOptions::case1(&config));
+    let q = Vector::<AXES>::from_column_slice(&[-0.05, 0.05, -0.05, 0.05, 1.0, 1.0, 0.3, 0.3]);
+    plant.set_state(plant.rest_state(&q));
+    let u = [1.0, -1.0, 0.5, -0.5, 2.0, 2.0, 3.0, 3.0];
+    plant.advance(&u, 11.0, 1e-3);
+    let before = plant.applied_disturbances();
+    assert!(
+        before.d1_lumped.abs().max() < 1e-6,
+        "no model error before 12 s: {}",
+        before.d1_lumped
+    );
+    assert!(before.d2_lumped.abs().max() < 1e-9);
+    plant.advance(&u, 12.0, 1e-3);
+    let after = plant.applied_disturbances();
+    assert!(
+        (after.d1_lumped - after.d1_external).abs().max() > 1.0,
+        "deviation acts after 12 s"
+    );
+}
