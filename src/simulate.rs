@@ -348,26 +348,14 @@ pub fn run(
 ) -> Result<RunResult, SimulateError> {
     options.estimator.validate()?;
     let switch_on = options.case.disturbance_on_at();
-    let deviated = PlantOptions {
-        disturbance_on_at: switch_on,
-        ..PlantOptions::from_config(config)
-    };
     // The paper's lumped disturbances include the model error (w1, w2 in
-    // eq. 4), and case 1 has "no disturbances" before the switch-on: there
-    // the machine is the nominal one, and the deviated machine takes over
-    // the state at the switch-on.
-    let (mut plant, mut deviated_later) = if switch_on > 0.0 {
-        let nominal = PlantOptions {
-            deviation: 0.0,
-            ..deviated
-        };
-        (
-            Plant::new(config, nominal),
-            Some(Plant::new(config, deviated)),
-        )
-    } else {
-        (Plant::new(config, deviated), None)
+    // eq. 4), and case 1 has "no disturbances" before the switch-on: the
+    // plant is the nominal machine until then (`deviation_on_at`).
+    let plant_options = match options.case {
+        Case::One => PlantOptions::case1(config),
+        Case::Two => PlantOptions::case2(config),
     };
+    let mut plant = Plant::new(config, plant_options);
     let sensors = Sensors::from_config(config);
     let mut controllers = AxisControllers::paper(
         options.law,
@@ -404,12 +392,6 @@ pub fn run(
 
     for k in 0..cycles {
         let t = k as f64 * period;
-        if t >= switch_on {
-            if let Some(mut later) = deviated_later.take() {
-                later.set_state(*plant.state());
-                plant = later;
-            }
-        }
         let truth = *plant.state();
         let q: [f64; AXES] = truth.q.into();
         let i: [f64; AXES] = truth.i.into();
