@@ -7,6 +7,7 @@
 //! the 6-DOF lifting-turnover mechanism and the 1-DOF travel axes inside the
 //! real-time thread. See `docs/control.md` for the law as implemented.
 
+pub mod axes;
 pub mod backstepping;
 pub mod chattering;
 pub mod estimator;
@@ -14,6 +15,7 @@ pub mod gains;
 pub mod ndo;
 pub mod sliding;
 
+pub use axes::AxisControllers;
 pub use backstepping::BacksteppingController;
 pub use estimator::{EstimatorConfig, StateEstimator};
 pub use gains::{

@@ -1,0 +1,149 @@
+//! The eight drives' controllers as one unit: the 6-DOF law on the
+//! lifting-turnover joints (axes 1–6) and the same law with `N = 1` on each
+//! travel axis (axes 7, 8), stepped together on the eight-axis measurement
+//! and trajectory. Used by `simulate` and by the daemon's real-time loop.
+
+use hcm_model::{DesiredState, HcmDynamics, JointDynamics, TravelAxis, Vector, AXES};
+
+use super::gains::{paper_hcm, single_joint, Law};
+use super::{
+    BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired, GainError,
+    Measurement, Output, PerJoint, ResistiveTerm, Switching,
+};
+
+fn split_desired(all: &DesiredState) -> (Desired<6>, [Desired<1>; 2]) {
+    let six = Desired {
+        position: all.q.fixed_rows::<6>(0).into_owned(),
+        velocity: all.qd.fixed_rows::<6>(0).into_owned(),
+        acceleration: all.qdd.fixed_rows::<6>(0).into_owned(),
+        jerk: all.qddd.fixed_rows::<6>(0).into_owned(),
+    };
+    let one = |k: usize| Desired {
+        position: Vector::<1>::new(all.q[k]),
+        velocity: Vector::<1>::new(all.qd[k]),
+        acceleration: Vector::<1>::new(all.qdd[k]),
+        jerk: Vector::<1>::new(all.qddd[k]),
+    };
+    (six, [one(6), one(7)])
+}
+
+fn split_measurement(all: &Measurement<AXES>) -> (Measurement<6>, [Measurement<1>; 2]) {
+    let six = Measurement {
+        position: all.position.fixed_rows::<6>(0).into_owned(),
+        velocity: all.velocity.fixed_rows::<6>(0).into_owned(),
+        current: all.current.fixed_rows::<6>(0).into_owned(),
+    };
+    let one = |k: usize| Measurement {
+        position: Vector::<1>::new(all.position[k]),
+        velocity: Vector::<1>::new(all.velocity[k]),
+        current: Vector::<1>::new(all.current[k]),
+    };
+    (six, [one(6), one(7)])
+}
+
+/// The eight-axis controller set the simulator (and the daemon) runs.
+pub struct AxisControllers {
+    /// Axes 1–6.
+    pub hcm: BacksteppingController<HcmDynamics, 6>,
+    /// Axes 7 and 8.
+    pub travel: [BacksteppingController<TravelAxis, 1>; 2],
+}
+
+impl AxisControllers {
+    /// Controllers on the nominal models with the given configurations (the
+    /// travel configuration is used for both travel axes).
+    pub fn new(
+        hcm: HcmDynamics,
+        travel: [TravelAxis; 2],
+        hcm_config: ControllerConfig<6>,
+        travel_config: ControllerConfig<1>,
+    ) -> Result<Self, GainError> {
+        let [left, right] = travel;
+        Ok(Self {
+            hcm: BacksteppingController::new(hcm, hcm_config)?,
+            travel: [
+                BacksteppingController::new(left, travel_config)?,
+                BacksteppingController::new(right, travel_config)?,
+            ],
+        })
+    }
+
+    /// The paper's gains for `law` on the nominal models; the travel axes
+    /// take the sliders' gains.
+    pub fn paper(
+        law: Law,
+        hcm: HcmDynamics,
+        travel: [TravelAxis; 2],
+        voltage_limit: f64,
+        resistive_term: ResistiveTerm,
+    ) -> Result<Self, GainError> {
+        let gains = paper_hcm(law);
+        let hcm_config = ControllerConfig {
+            resistive_term,
+            ..ControllerConfig::new(gains, PerJoint::splat(voltage_limit))
+        };
+        let travel_config = ControllerConfig {
+            resistive_term,
+            ..ControllerConfig::new(single_joint(&gains, 0), PerJoint::splat(voltage_limit))
+        };
+        Self::new(hcm, travel, hcm_config, travel_config)
+    }
+
+    /// Steps all three controllers; returns the eight voltages and outputs.
+    pub fn step(
+        &mut self,
+        measured: &Measurement<AXES>,
+        desired: &DesiredState,
+        dt: f64,
+    ) -> ([f64; AXES], Output<6>, [Output<1>; 2]) {
+        let (m6, [m7, m8]) = split_measurement(measured);
+        let (d6, [d7, d8]) = split_desired(desired);
+        let o6 = self.hcm.step(&m6, &d6, dt);
+        let o7 = self.travel[0].step(&m7, &d7, dt);
+        let o8 = self.travel[1].step(&m8, &d8, dt);
+        let mut u = [0.0; AXES];
+        u[..6].copy_from_slice(o6.voltage.as_slice());
+        u[6] = o7.voltage[0];
+        u[7] = o8.voltage[0];
+        (u, o6, [o7, o8])
+    }
+
+    /// Sets `δ̂(0)` and the switching function of the sliding laws on every
+    /// axis and restarts them (BC has neither).
+    pub fn set_sliding_options(
+        &mut self,
+        delta_initial: f64,
+        switching: Switching,
+    ) -> Result<(), GainError> {
+        fn with<D: JointDynamics<N>, const N: usize>(
+            c: &mut BacksteppingController<D, N>,
+            delta_initial: f64,
+            switching: Switching,
+        ) -> Result<(), GainError> {
+            let mut config = *c.config();
+            match &mut config.gains {
+                ControllerGains::Bc(_) => return Ok(()),
+                ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
+                    g.delta_initial = delta_initial;
+                    g.switching = switching;
+                }
+            }
+            c.set_config(config)?;
+            c.reset();
+            Ok(())
+        }
+        with(&mut self.hcm, delta_initial, switching)?;
+        for axis in &mut self.travel {
+            with(axis, delta_initial, switching)?;
+        }
+        Ok(())
+    }
+
+    /// Tells the controllers which voltages the DAC really produced.
+    pub fn applied(&mut self, u: &[f64; AXES]) {
+        self.hcm
+            .applied_voltage(&Vector::<6>::from_column_slice(&u[..6]));
+        self.travel[0].applied_voltage(&Vector::<1>::new(u[6]));
+        self.travel[1].applied_voltage(&Vector::<1>::new(u[7]));
+    }
+}
