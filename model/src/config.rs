@@ -373,6 +373,17 @@ impl HcmConfig {
                 format!("must be below 1 (a fraction), got {}", self.plant.deviation),
             ));
         }
+        for (key, rate) in [
+            ("plant.plant_rate_hz", self.plant.plant_rate_hz),
+            ("plant.control_rate_hz", self.plant.control_rate_hz),
+        ] {
+            if !(1.0..=1.0e6).contains(&rate) {
+                return Err(invalid(
+                    key,
+                    format!("must lie between 1 Hz and 1 MHz, got {rate}"),
+                ));
+            }
+        }
         let ratio = self.plant.plant_rate_hz / self.plant.control_rate_hz;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio < 1.0 {
             return Err(invalid(

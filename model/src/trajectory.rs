@@ -200,6 +200,19 @@ impl Trajectory {
             ));
         }
         let s = &config.start;
+        for (key, v) in [
+            ("start.centre", s.centre),
+            ("start.depth", s.depth),
+            ("start.turnover", s.turnover),
+            ("start.travel", s.travel),
+        ] {
+            if !v.is_finite() {
+                return Err(invalid(
+                    key.into(),
+                    format!("must be a finite number, got {v}"),
+                ));
+            }
+        }
         let mut value = [s.centre, s.depth, s.turnover, s.travel];
         let mut busy_until = [0.0_f64; 4];
         let mut blends = Vec::with_capacity(config.moves.len());
