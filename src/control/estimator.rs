@@ -84,8 +84,17 @@ impl<const N: usize> StateEstimator<N> {
         }
     }
 
-    /// Feeds one sample taken `dt` after the previous one.
+    /// Feeds one sample taken `dt` after the previous one. A sample with a
+    /// non-finite position is passed through (so the controller rejects the
+    /// cycle) without touching the filter's state.
     pub fn update(&mut self, position: &Vector<N>, current: &Vector<N>, dt: f64) -> Measurement<N> {
+        if !position.iter().all(|x| x.is_finite()) {
+            return Measurement {
+                position: *position,
+                velocity: self.state.map_or_else(Vector::zeros, |s| s[1]),
+                current: *current,
+            };
+        }
         let next = match self.state {
             Some([p, v, a]) if dt > 0.0 && dt.is_finite() => {
                 let [k1, k2, k3] = self.gains_for(dt);
@@ -138,6 +147,23 @@ mod tests {
         let v = m.unwrap().velocity[0];
         assert!((v - (0.6 * t + 0.1)).abs() < 1e-9, "v = {v}");
         assert!((est.acceleration()[0] - 0.6).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_non_finite_sample_leaves_the_filter_as_it_was() {
+        let mut est = StateEstimator::<1>::new(EstimatorConfig::default());
+        for k in 0..100 {
+            est.update(
+                &Vector::<1>::repeat(0.01 * k as f64),
+                &Vector::zeros(),
+                1e-3,
+            );
+        }
+        let bad = est.update(&Vector::<1>::repeat(f64::NAN), &Vector::zeros(), 1e-3);
+        assert!(bad.position[0].is_nan());
+        assert!((bad.velocity[0] - 10.0).abs() < 1e-6);
+        let good = est.update(&Vector::<1>::repeat(1.0), &Vector::zeros(), 1e-3);
+        assert!(good.velocity[0].is_finite());
     }
 
     #[test]
