@@ -1,6 +1,7 @@
 //! The `hcm-gateway` binary: a clap subcommand per job, each dispatching into
 //! its library module.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -39,7 +40,9 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Simulate(args) => match commands::simulate::execute(&args) {
             Ok(report) => {
-                println!("{report}");
+                // A closed pipe (`| head`) is not an error worth a panic.
+                let mut stdout = std::io::stdout().lock();
+                let _ = writeln!(stdout, "{report}");
                 ExitCode::SUCCESS
             }
             Err(error) => {

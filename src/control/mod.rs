@@ -7,6 +7,7 @@
 //! the 6-DOF lifting-turnover mechanism and the 1-DOF travel axes inside the
 //! real-time thread. See `docs/control.md` for the law as implemented.
 
+pub mod axes;
 pub mod backstepping;
 pub mod chattering;
 pub mod estimator;
@@ -14,6 +15,7 @@ pub mod gains;
 pub mod ndo;
 pub mod sliding;
 
+pub use axes::AxisControllers;
 pub use backstepping::BacksteppingController;
 pub use estimator::{EstimatorConfig, StateEstimator};
 pub use gains::{
@@ -84,6 +86,28 @@ pub struct Diagnostics<const N: usize> {
     pub unclamped_voltage: Vector<N>,
     /// Joints whose voltage was clamped this cycle.
     pub clamped: [bool; N],
+    /// The inputs (measurement, trajectory, period) or the law's result were
+    /// not finite: the controller output 0 V and kept its state unchanged.
+    pub rejected: bool,
+}
+
+impl<const N: usize> Diagnostics<N> {
+    /// All-zero diagnostics for a rejected cycle, keeping `δ̂`.
+    pub fn rejected(delta_hat: Vector<N>) -> Self {
+        Self {
+            z1: Vector::zeros(),
+            z2: Vector::zeros(),
+            z3: Vector::zeros(),
+            s: Vector::zeros(),
+            current_command: Vector::zeros(),
+            d1_hat: Vector::zeros(),
+            d2_hat: Vector::zeros(),
+            delta_hat,
+            unclamped_voltage: Vector::zeros(),
+            clamped: [false; N],
+            rejected: true,
+        }
+    }
 }
 
 /// One cycle's result: the voltages to apply and what led to them.
