@@ -405,19 +405,7 @@ impl Cursor<'_> {
 mod tests {
     use super::*;
     use crate::lex::tokenize;
-    use std::collections::HashMap;
-
-    #[derive(Default)]
-    struct Store(HashMap<VarRef, f64>);
-
-    impl VarStore for Store {
-        fn get(&self, var: VarRef) -> f64 {
-            self.0.get(&var).copied().unwrap_or(0.0)
-        }
-        fn set(&mut self, var: VarRef, value: f64) {
-            self.0.insert(var, value);
-        }
-    }
+    use crate::vars::MapStore as Store;
 
     fn p(n: u16) -> VarRef {
         VarRef {

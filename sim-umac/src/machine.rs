@@ -20,6 +20,9 @@ use crate::memory::flag;
 use crate::pmac::Controller;
 use hcm_model::{Plant, PlantOptions, Sensors, Vector, AXES};
 
+/// Most servo cycles one `SIM STEP` may ask for (it holds the server).
+pub const MAX_STEP: u32 = 1_000_000;
+
 /// The controller, its plant and the faults.
 #[derive(Debug, Clone)]
 pub struct Machine {
@@ -213,6 +216,13 @@ impl Target for Machine {
         let at = c.offset();
         if c.eat_word("STEP") {
             let n = c.integer("a cycle count")?;
+            if n > MAX_STEP {
+                return Err(PmacError::new(
+                    crate::error::ERR_DATA,
+                    at,
+                    format!("SIM STEP {n}: at most {MAX_STEP} cycles per command"),
+                ));
+            }
             if !self.lockstep {
                 return Err(PmacError::new(
                     ERR_RUNNING,
@@ -332,5 +342,6 @@ mod tests {
         let r = execute(&mut m, &mut s, "SIM STATE 1 SIM TIME");
         assert_eq!(r, "0e0\r0e0\r0e0\r0\r\u{6}");
         assert_eq!(execute(&mut m, &mut s, "SIM STATE 9"), "\u{7}ERR003\r");
+        assert_eq!(execute(&mut m, &mut s, "SIM STEP 1000001"), "\u{7}ERR003\r");
     }
 }

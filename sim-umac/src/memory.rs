@@ -24,6 +24,10 @@ pub const SERVO_IC_BASES: [u32; 2] = [0x07_8200, 0x07_8300];
 /// Number of servo channels (and motors) modelled.
 pub const CHANNELS: usize = 8;
 
+/// Addresses below this are held densely (motor status words, global status
+/// and other low memory the servo cycle touches); the rest sparsely.
+const LOW_WORDS: u32 = 0x4000;
+
 /// Words per servo IC (4 channels × 8 registers).
 const IC_WORDS: u32 = 32;
 
@@ -119,6 +123,8 @@ pub struct Memory {
     servo_x: [u32; 2 * IC_WORDS as usize],
     servo_y: [u32; 2 * IC_WORDS as usize],
     dpram: Box<[u8]>,
+    low_x: Box<[u32]>,
+    low_y: Box<[u32]>,
     other: HashMap<(Space, u32), u32>,
 }
 
@@ -135,6 +141,8 @@ impl Memory {
             servo_x: [0; 2 * IC_WORDS as usize],
             servo_y: [0; 2 * IC_WORDS as usize],
             dpram: vec![0u8; DPRAM_BYTES].into_boxed_slice(),
+            low_x: vec![0u32; LOW_WORDS as usize].into_boxed_slice(),
+            low_y: vec![0u32; LOW_WORDS as usize].into_boxed_slice(),
             other: HashMap::new(),
         }
     }
@@ -150,6 +158,12 @@ impl Memory {
         if let Some(word) = dpram_word(addr) {
             let at = 4 * word + if space == Space::Y { 0 } else { 2 };
             return u32::from(u16::from_le_bytes([self.dpram[at], self.dpram[at + 1]]));
+        }
+        if addr < LOW_WORDS {
+            return match space {
+                Space::X => self.low_x[addr as usize],
+                Space::Y => self.low_y[addr as usize],
+            };
         }
         self.other
             .get(&(space, addr & WORD_MASK))
@@ -171,6 +185,13 @@ impl Memory {
         if let Some(word) = dpram_word(addr) {
             let at = 4 * word + if space == Space::Y { 0 } else { 2 };
             self.dpram[at..at + 2].copy_from_slice(&(value as u16).to_le_bytes());
+            return;
+        }
+        if addr < LOW_WORDS {
+            match space {
+                Space::X => self.low_x[addr as usize] = value,
+                Space::Y => self.low_y[addr as usize] = value,
+            }
             return;
         }
         if value == 0 {
@@ -360,6 +381,11 @@ mod tests {
         assert_eq!(m.read(Space::Y, 0x1000), 5);
         m.write(Space::X, 0x1000, 0);
         assert_eq!(m.read(Space::X, 0x1000), 0);
+        m.write(Space::Y, 0x05_0000, 0x12_3456);
+        assert_eq!(m.read(Space::Y, 0x05_0000), 0x12_3456);
+        assert_eq!(m.read(Space::X, 0x05_0000), 0);
+        m.write(Space::Y, 0x05_0000, 0);
+        assert_eq!(m.read(Space::Y, 0x05_0000), 0);
     }
 
     #[test]

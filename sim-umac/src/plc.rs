@@ -256,20 +256,8 @@ impl Plc {
 mod tests {
     use super::*;
     use crate::lex::tokenize;
+    use crate::vars::MapStore as Store;
     use crate::vars::VarKind;
-    use std::collections::HashMap;
-
-    #[derive(Default)]
-    struct Store(HashMap<VarRef, f64>);
-
-    impl VarStore for Store {
-        fn get(&self, var: VarRef) -> f64 {
-            self.0.get(&var).copied().unwrap_or(0.0)
-        }
-        fn set(&mut self, var: VarRef, value: f64) {
-            self.0.insert(var, value);
-        }
-    }
 
     fn p(n: u16) -> VarRef {
         VarRef {

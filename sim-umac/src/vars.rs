@@ -129,6 +129,21 @@ pub fn default_ivars() -> Vec<f64> {
     i
 }
 
+/// A plain map of variables, for tests of expressions and programs.
+#[cfg(test)]
+#[derive(Default)]
+pub(crate) struct MapStore(std::collections::HashMap<VarRef, f64>);
+
+#[cfg(test)]
+impl VarStore for MapStore {
+    fn get(&self, var: VarRef) -> f64 {
+        self.0.get(&var).copied().unwrap_or(0.0)
+    }
+    fn set(&mut self, var: VarRef, value: f64) {
+        self.0.insert(var, value);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
