@@ -51,6 +51,25 @@ fn main() -> ExitCode {
     if let Some(timing) = args.timing {
         config.file.timing.mode = timing;
     }
+    // Watch the signals before anyone can learn the address and send one.
+    let runtime = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("sim-umac: cannot start the signal runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let signals = runtime.block_on(async { Signals::install() });
+    let mut signals = match signals {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("sim-umac: cannot watch SIGINT/SIGTERM: {e}");
+            return ExitCode::from(1);
+        }
+    };
     let sim = match sim_umac::spawn(config) {
         Ok(sim) => sim,
         Err(e) => {
@@ -60,35 +79,33 @@ fn main() -> ExitCode {
     };
     println!("listening on {}", sim.local_addr());
     let _ = std::io::stdout().flush();
-    let runtime = match tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("sim-umac: cannot wait for signals: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    let signal = runtime.block_on(wait_for_signal());
+    let signal = runtime.block_on(signals.next());
     tracing::info!(signal, "shutting down");
     sim.shutdown();
     ExitCode::SUCCESS
 }
 
-/// Wait for SIGINT or SIGTERM; returns the signal's name.
-async fn wait_for_signal() -> &'static str {
-    use tokio::signal::unix::{signal, SignalKind};
-    let mut term = match signal(SignalKind::terminate()) {
-        Ok(s) => s,
-        Err(e) => {
-            tracing::warn!(error = %e, "cannot watch SIGTERM; only SIGINT ends sim-umac");
-            let _ = tokio::signal::ctrl_c().await;
-            return "SIGINT";
+/// SIGINT and SIGTERM, registered at creation.
+struct Signals {
+    interrupt: tokio::signal::unix::Signal,
+    terminate: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    /// Register both handlers (inside a runtime).
+    fn install() -> std::io::Result<Self> {
+        use tokio::signal::unix::{signal, SignalKind};
+        Ok(Self {
+            interrupt: signal(SignalKind::interrupt())?,
+            terminate: signal(SignalKind::terminate())?,
+        })
+    }
+
+    /// Wait for either; returns the signal's name.
+    async fn next(&mut self) -> &'static str {
+        tokio::select! {
+            _ = self.interrupt.recv() => "SIGINT",
+            _ = self.terminate.recv() => "SIGTERM",
         }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => "SIGINT",
-        _ = term.recv() => "SIGTERM",
     }
 }
