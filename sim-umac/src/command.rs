@@ -76,7 +76,15 @@ impl Target for Controller {
     /// A bare controller knows `SIM STEP n` (run n servo cycles) and `SIM CYCLES`.
     fn sim_command(&mut self, c: &mut Cursor<'_>, reply: &mut Reply<'_>) -> Result<(), PmacError> {
         if c.eat_word("STEP") {
+            let at = c.offset();
             let n = c.integer("a cycle count")?;
+            if n > crate::machine::MAX_STEP {
+                return Err(PmacError::new(
+                    ERR_DATA,
+                    at,
+                    "too many cycles for one SIM STEP",
+                ));
+            }
             for _ in 0..n {
                 self.servo_cycle();
             }
@@ -476,7 +484,7 @@ fn var_list(c: &mut Cursor<'_>) -> Result<Vec<VarRef>, PmacError> {
         (1, 1)
     };
     let last = u64::from(first.index) + u64::from(count.saturating_sub(1)) * u64::from(step);
-    if count == 0 || last >= VAR_COUNT as u64 {
+    if count == 0 || count as usize > VAR_COUNT || last >= VAR_COUNT as u64 {
         return Err(PmacError::new(
             ERR_DATA,
             at,
@@ -719,6 +727,14 @@ mod tests {
         assert_eq!(run(&mut c, &mut s, "P1="), "\u{7}ERR003\r");
         assert_eq!(run(&mut c, &mut s, "P8192=1"), "\u{7}ERR003\r");
         assert_eq!(run(&mut c, &mut s, "P8190..8195"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "P0,4000000000,0"), "\u{7}ERR003\r");
+        let huge = "9".repeat(400);
+        run(&mut c, &mut s, &format!("I169=0*{huge} #1O50"));
+        assert_eq!(
+            run(&mut c, &mut s, "I169"),
+            "0\r\u{6}",
+            "NaN is stored as 0"
+        );
     }
 
     #[test]

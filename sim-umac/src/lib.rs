@@ -22,6 +22,7 @@ pub mod error;
 pub mod expr;
 pub mod faults;
 pub mod format;
+pub mod fuzzing;
 pub mod lex;
 pub mod machine;
 pub mod memory;

@@ -116,7 +116,7 @@ impl MDef {
                     None if extra.is_empty() => 24,
                     None => 1,
                 };
-                if width == 0 || offset + width > 24 {
+                if width == 0 || offset.saturating_add(width) > 24 {
                     return Err(MDefError::BadField { offset, width });
                 }
                 let signed = match extra.get(2).copied() {
@@ -302,6 +302,10 @@ mod tests {
         ));
         assert!(matches!(
             MDef::parse("X:$078200,20,8"),
+            Err(MDefError::BadField { .. })
+        ));
+        assert!(matches!(
+            MDef::parse("X:$078200,4294967295,2"),
             Err(MDefError::BadField { .. })
         ));
         assert!(matches!(

@@ -53,8 +53,10 @@ impl VarStore for Core {
         }
     }
 
+    /// A NaN (e.g. `0 * 1e400`) is stored as 0, as no PMAC register holds one.
     fn set(&mut self, var: VarRef, value: f64) {
         let n = usize::from(var.index);
+        let value = if value.is_nan() { 0.0 } else { value };
         match var.kind {
             VarKind::I => self.ivars[n] = value,
             VarKind::P => self.pvars[n] = value,
