@@ -60,6 +60,9 @@ pub struct PlantOptions {
     /// Time from which eqs. (43)–(45) act (s): 0 for case 2, 12 for case 1,
     /// `f64::INFINITY` for never.
     pub disturbance_on_at: f64,
+    /// Time from which the machine is the deviated one (s); before it the
+    /// plant is the nominal model. 0 = always deviated.
+    pub deviation_on_at: f64,
     /// Friction acts from t = 0 regardless of `disturbance_on_at`.
     pub friction_always_on: bool,
     /// Hard stops beyond the limit switches (spring-damper contact).
@@ -76,16 +79,19 @@ impl PlantOptions {
             deviation: config.plant.deviation,
             pattern: DeviationPattern::Adverse,
             disturbance_on_at: 0.0,
+            deviation_on_at: 0.0,
             friction_always_on: false,
             hard_stops: true,
             saturate_voltage: true,
         }
     }
 
-    /// The paper's case 1: disturbances switched on at 12 s.
+    /// The paper's case 1: disturbances switched on at 12 s, and with them
+    /// the parameter deviation (part of the lumped disturbances of eq. 4).
     pub fn case1(config: &HcmConfig) -> Self {
         Self {
             disturbance_on_at: 12.0,
+            deviation_on_at: 12.0,
             ..Self::from_config(config)
         }
     }
@@ -165,11 +171,14 @@ pub struct Plant {
     true_hcm: HcmDynamics,
     true_travel: [TravelAxis; 2],
     disturbances: Disturbances,
+    deviation_on_at: f64,
     hard_stops: Option<HardStops>,
     voltage_limit: Option<f64>,
     step: f64,
     state: PlantState,
-    last: AppliedDisturbances,
+    /// Time at the end of the last advance and the voltage then applied.
+    last_t: f64,
+    last_u: Vector<AXES>,
 }
 
 impl Plant {
@@ -186,13 +195,15 @@ impl Plant {
                 options.disturbance_on_at,
                 options.friction_always_on,
             ),
+            deviation_on_at: options.deviation_on_at,
             hard_stops: options.hard_stops.then(|| HardStops::from_config(config)),
             voltage_limit: options
                 .saturate_voltage
                 .then_some(config.drive.voltage_limit),
             step: 1.0 / config.plant.plant_rate_hz,
             state: PlantState::default(),
-            last: AppliedDisturbances::default(),
+            last_t: 0.0,
+            last_u: Vector::<AXES>::zeros(),
         }
     }
 
@@ -206,12 +217,18 @@ impl Plant {
         self.state = state;
     }
 
-    /// A state at rest at `q` whose currents hold the true machine against
-    /// gravity and the tie springs (so a run can start without a transient).
+    /// A state at rest at `q` whose currents hold the machine acting at
+    /// t = 0 (deviated unless `deviation_on_at` > 0) against gravity and the
+    /// tie springs, so a run can start without a transient.
     pub fn rest_state(&self, q: &Vector<AXES>) -> PlantState {
         let q6: Vector<6> = q.fixed_rows::<6>(0).into_owned();
-        let holding = self.true_hcm.gravity(&q6);
-        let gain = self.true_hcm.motors().torque_gain;
+        let machine = if self.deviation_on_at <= 0.0 {
+            &self.true_hcm
+        } else {
+            &self.nominal_hcm
+        };
+        let holding = machine.gravity(&q6);
+        let gain = machine.motors().torque_gain;
         let mut i = Vector::<AXES>::zeros();
         for k in 0..6 {
             i[k] = holding[k] / gain[k];
@@ -238,6 +255,11 @@ impl Plant {
         &self.true_hcm
     }
 
+    /// The true (deviated) travel axis of `side` (0 left, 1 right).
+    pub fn true_travel(&self, side: usize) -> &TravelAxis {
+        &self.true_travel[side]
+    }
+
     /// The disturbance model in use.
     pub fn disturbances(&self) -> &Disturbances {
         &self.disturbances
@@ -248,18 +270,30 @@ impl Plant {
         self.step
     }
 
-    /// What acted on the plant at the end of the last advance.
-    pub fn applied_disturbances(&self) -> &AppliedDisturbances {
-        &self.last
+    /// What acts on the plant at the end of the last advance (computed on
+    /// request from the current state, the time and the held voltage, so
+    /// advancing costs nothing extra when nobody asks).
+    pub fn applied_disturbances(&self) -> AppliedDisturbances {
+        self.report(self.last_t, &self.last_u)
     }
 
     /// Advances from `t_start` by `duration` seconds holding the motor
-    /// voltages `u` (V), in RK4 steps of at most the configured step.
+    /// voltages `u` (V), in equal RK4 steps of about the configured step
+    /// (`duration` / step rounded, at least one). A `duration` that is not a
+    /// positive finite number leaves the plant as it is; a non-finite
+    /// voltage is applied as 0 V (an amplifier cannot output NaN).
     pub fn advance(&mut self, u: &[f64; AXES], t_start: f64, duration: f64) {
-        let mut u = Vector::<AXES>::from_column_slice(u);
-        if let Some(limit) = self.voltage_limit {
-            u = u.map(|v| v.clamp(-limit, limit));
+        if !(duration.is_finite() && duration > 0.0 && t_start.is_finite()) {
+            return;
         }
+        let limit = self.voltage_limit.unwrap_or(f64::INFINITY);
+        let u = Vector::<AXES>::from_fn(|k, _| {
+            if u[k].is_finite() {
+                u[k].clamp(-limit, limit)
+            } else {
+                0.0
+            }
+        });
         let steps = ((duration / self.step).round() as usize).max(1);
         let h = duration / steps as f64;
         let mut x = self.state;
@@ -268,7 +302,8 @@ impl Plant {
             x = self.rk4_step(&x, &u, t, h);
         }
         self.state = x;
-        self.last = self.report(t_start + duration, &u);
+        self.last_t = t_start + duration;
+        self.last_u = u;
     }
 
     /// One RK4 step of size `h` from time `t`.
@@ -312,16 +347,21 @@ impl Plant {
             q: x.qd,
             ..PlantState::default()
         };
+        let deviated = t >= self.deviation_on_at;
+        let (hcm, travel) = if deviated {
+            (&self.true_hcm, &self.true_travel)
+        } else {
+            (&self.nominal_hcm, &self.nominal_travel)
+        };
         // The HCM joints.
-        let motors = self.true_hcm.motors();
+        let motors = hcm.motors();
         let mut force = Vector::<6>::zeros();
         for k in 0..6 {
             force[k] = motors.torque_gain[k] * x.i[k] + d1_external[k] + contact[k];
         }
         // M is positive definite for every valid parameter set (carriage and
         // rotor terms on the diagonal); a failure would be a model defect.
-        let qdd6 = self
-            .true_hcm
+        let qdd6 = hcm
             .forward_dynamics(&q6, &qd6, &force)
             .unwrap_or_else(Vector::<6>::zeros);
         for k in 0..6 {
@@ -332,7 +372,7 @@ impl Plant {
                 / motors.inductance[k];
         }
         // The travel axes.
-        for (side, axis) in self.true_travel.iter().enumerate() {
+        for (side, axis) in travel.iter().enumerate() {
             let k = 6 + side;
             let m = axis.motors();
             let f = m.torque_gain[0] * x.i[k] + d1_external[k] + contact[k];
