@@ -178,22 +178,22 @@ impl Machine {
             };
             mem.set_encoder(n, count);
             mem.set_adc(n, adc[k]);
-            mem.set_flags(
-                n,
-                flag::PLUS_LIMIT,
-                q[k] >= self.upper[k] || self.faults.plus_limit[k],
-            );
-            mem.set_flags(
-                n,
-                flag::MINUS_LIMIT,
-                q[k] <= self.lower[k] || self.faults.minus_limit[k],
-            );
-            mem.set_flags(
-                n,
-                flag::HOME,
-                (q[k] - self.home[k]).abs() <= self.home_band[k],
-            );
-            mem.set_flags(n, flag::FAULT, self.faults.amp_fault[k]);
+            let mut inputs = 0;
+            if q[k] >= self.upper[k] || self.faults.plus_limit[k] {
+                inputs |= flag::PLUS_LIMIT;
+            }
+            if q[k] <= self.lower[k] || self.faults.minus_limit[k] {
+                inputs |= flag::MINUS_LIMIT;
+            }
+            if (q[k] - self.home[k]).abs() <= self.home_band[k] {
+                inputs |= flag::HOME;
+            }
+            if self.faults.amp_fault[k] {
+                inputs |= flag::FAULT;
+            }
+            let all = flag::PLUS_LIMIT | flag::MINUS_LIMIT | flag::HOME | flag::FAULT;
+            mem.set_flags(n, all, false);
+            mem.set_flags(n, inputs, true);
         }
     }
 
