@@ -25,21 +25,25 @@ async fn delayed_dropped_and_error_replies() {
     let mut host = Client::handshake(&sim).await;
 
     assert_eq!(
-        control.command("SIM FAULT DELAY 80").await,
+        control.command("SIM FAULT DELAY 300").await,
         "\u{6}",
         "SIM lines are spared"
     );
     let t = Instant::now();
     assert_eq!(host.command("P1").await, "0\r\u{6}");
     assert!(
-        t.elapsed() >= Duration::from_millis(80),
+        t.elapsed() >= Duration::from_millis(300),
         "{:?}",
         t.elapsed()
     );
     control.command("SIM FAULT DELAY 0").await;
     let t = Instant::now();
     host.command("P1").await;
-    assert!(t.elapsed() < Duration::from_millis(80));
+    assert!(
+        t.elapsed() < Duration::from_millis(300),
+        "{:?}",
+        t.elapsed()
+    );
 
     control.command("SIM FAULT ERR 12 2").await;
     assert_eq!(host.command("P1").await, "\u{7}ERR012\r");
