@@ -327,6 +327,26 @@ mod tests {
         assert_ne!(m.controller.core.mem.encoder(8), frozen);
     }
 
+    /// `#nJ/` holds a slider against gravity and the disturbances once its
+    /// derivative gain is raised; on the travel axis (6.95 M counts/m) the
+    /// factory gains cannot hold the 2 V disturbance within Ixx11 (2000
+    /// counts = 0.29 mm) and the fatal following error kills the motor.
+    #[test]
+    fn closed_loop_holds_or_trips_the_fatal_following_error() {
+        let (mut m, mut s) = machine();
+        let r = execute(&mut m, &mut s, "I131=12800 #1J/ SIM STEP 4000 #1F #1?");
+        let lines: Vec<&str> = r.trim_end_matches('\u{6}').split('\r').collect();
+        let fe: f64 = lines[0].parse().unwrap();
+        assert!(fe.abs() < 1000.0, "{r:?}");
+        assert_eq!(
+            lines[1], "882000000000",
+            "closed loop, amplifier on, not yet in position"
+        );
+        let r = execute(&mut m, &mut s, "#7J/ SIM STEP 4000 #7?");
+        assert_eq!(r, "842000000004\r\u{6}", "killed on fatal following error");
+        assert!(!m.controller.core.mem.amp_enable(7));
+    }
+
     #[test]
     fn step_is_refused_in_realtime() {
         let mut m = Machine::new(&SimConfig::default(), false);
