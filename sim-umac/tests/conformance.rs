@@ -268,3 +268,35 @@ async fn two_clients_at_once_without_cross_talk() {
     assert_eq!(m.controller.core.mem.dac(2), 2048);
     assert_eq!(m.controller.core.mem.dac(5), -2048);
 }
+
+/// Shutdown closes open connections and returns promptly; a connection limit
+/// refuses the extra client without disturbing the others.
+#[test]
+fn shutdown_closes_connections_and_the_limit_holds() {
+    let sim = common::start_with(TimingMode::Realtime, |c| c.file.server.max_connections = 2);
+    let addr = sim.local_addr();
+    let connect = || {
+        let s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        s
+    };
+    let cid = |s: &mut std::net::TcpStream| -> Vec<u8> {
+        s.write_all(&[0x40, 0xBF, 0, 0, 0, 0, 0, 3, b'C', b'I', b'D']).unwrap();
+        let mut buf = [0u8; 64];
+        let n = s.read(&mut buf).unwrap_or(0);
+        buf[..n].to_vec()
+    };
+    let mut a = connect();
+    let mut b = connect();
+    assert_eq!(cid(&mut a), b"602413\r\n");
+    assert_eq!(cid(&mut b), b"602413\r\n");
+    let mut c = connect();
+    assert_eq!(cid(&mut c), b"", "the third connection is closed at accept");
+    assert_eq!(cid(&mut a), b"602413\r\n", "the others are unaffected");
+    let t = std::time::Instant::now();
+    sim.shutdown();
+    assert!(t.elapsed() < Duration::from_secs(2), "{:?}", t.elapsed());
+    let mut buf = [0u8; 8];
+    assert_eq!(a.read(&mut buf).unwrap_or(0), 0, "closed by shutdown");
+    assert!(std::net::TcpStream::connect(addr).is_err(), "no longer listening");
+}
