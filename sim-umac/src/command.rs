@@ -317,7 +317,7 @@ fn run_line(
                         session.sim_in_line = true;
                         target.sim_command(&mut c, &mut reply)?;
                     }
-                    "IF" | "ELSE" | "ENDIF" | "ENDI" => {
+                    "IF" | "ELSE" | "ENDIF" | "ENDI" | "WHILE" | "ENDWHILE" | "ENDW" => {
                         return Err(PmacError::new(
                             ERR_NO_BUFFER,
                             at,

@@ -1,6 +1,10 @@
-//! PLC programs: the statement subset (assignments, `IF`/`ELSE`/`ENDIF`),
-//! their parsing from buffer text, compilation to a flat jump list at
-//! `CLOSE`, and one scan's execution.
+//! PLC programs: the statement subset (assignments, `IF`/`ELSE`/`ENDIF`,
+//! `WHILE`/`ENDWHILE`), their parsing from buffer text, compilation to a
+//! flat jump list at `CLOSE`, and one scan's execution.
+//!
+//! As in a Turbo PMAC PLC, reaching `ENDWHILE` ends the scan; the next scan
+//! resumes at the `WHILE` condition, so a waiting loop never blocks the
+//! servo cycle.
 
 use crate::error::{PmacError, ERR_STRUCTURE};
 use crate::expr::{Cond, Cursor, Expr};
@@ -21,6 +25,10 @@ pub enum Statement {
     Else,
     /// `ENDIF`
     EndIf,
+    /// `WHILE (cond)`
+    While(Cond),
+    /// `ENDWHILE`
+    EndWhile,
 }
 
 impl Statement {
@@ -43,6 +51,15 @@ impl Statement {
         if c.eat_word("ENDIF") || c.eat_word("ENDI") {
             return Ok(Some(Statement::EndIf));
         }
+        if c.eat_word("WHILE") {
+            if c.peek() != Some(&Tok::LParen) {
+                return Err(c.error("WHILE needs a parenthesised condition"));
+            }
+            return Ok(Some(Statement::While(Cond::parse(c)?)));
+        }
+        if c.eat_word("ENDWHILE") || c.eat_word("ENDW") {
+            return Ok(Some(Statement::EndWhile));
+        }
         Ok(None)
     }
 }
@@ -54,6 +71,16 @@ enum Op {
     /// Jump to the target when the condition is false.
     Unless(Cond, usize),
     Jump(usize),
+    /// End the scan; the next one resumes at the target (a WHILE's test).
+    Yield(usize),
+}
+
+/// An open block while compiling.
+enum Block {
+    /// An IF: its `Unless`, and its ELSE's `Jump` once seen.
+    If(usize, Option<usize>),
+    /// A WHILE: its `Unless`.
+    While(usize),
 }
 
 /// A PLC program buffer: its statements and, once closed, its compiled form.
@@ -63,6 +90,8 @@ pub struct Program {
     ops: Vec<Op>,
     /// Whether the last compile succeeded.
     valid: bool,
+    /// Where the next scan starts (after an ENDWHILE).
+    resume: usize,
 }
 
 impl Program {
@@ -90,40 +119,39 @@ impl Program {
     /// Compile the statements (at `CLOSE`); an unbalanced IF/ELSE/ENDIF is
     /// ERR009 and leaves the program unable to run.
     pub fn compile(&mut self, offset: usize) -> Result<(), PmacError> {
+        self.valid = false;
+        self.resume = 0;
+        let structural = |n: usize, what: &str| {
+            PmacError::new(
+                ERR_STRUCTURE,
+                offset,
+                format!("{what} at statement {}", n + 1),
+            )
+        };
         let mut ops = Vec::with_capacity(self.statements.len());
-        // Open IFs: index of their `Unless`, and of their ELSE's `Jump` if seen.
-        let mut open: Vec<(usize, Option<usize>)> = Vec::new();
+        let mut open: Vec<Block> = Vec::new();
         for (n, st) in self.statements.iter().enumerate() {
             match st {
                 Statement::Assign(v, e) => ops.push(Op::Assign(*v, e.clone())),
                 Statement::If(c) => {
-                    open.push((ops.len(), None));
+                    open.push(Block::If(ops.len(), None));
                     ops.push(Op::Unless(c.clone(), 0));
                 }
                 Statement::Else => {
-                    let Some((unless, else_at @ None)) = open.last_mut() else {
-                        self.valid = false;
-                        return Err(PmacError::new(
-                            ERR_STRUCTURE,
-                            offset,
-                            format!("ELSE without IF at statement {}", n + 1),
-                        ));
+                    let Some(Block::If(unless, else_at @ None)) = open.last_mut() else {
+                        return Err(structural(n, "ELSE without IF"));
                     };
                     *else_at = Some(ops.len());
+                    let unless = *unless;
                     ops.push(Op::Jump(0));
                     let target = ops.len();
-                    if let Op::Unless(_, t) = &mut ops[*unless] {
+                    if let Op::Unless(_, t) = &mut ops[unless] {
                         *t = target;
                     }
                 }
                 Statement::EndIf => {
-                    let Some((unless, else_at)) = open.pop() else {
-                        self.valid = false;
-                        return Err(PmacError::new(
-                            ERR_STRUCTURE,
-                            offset,
-                            format!("ENDIF without IF at statement {}", n + 1),
-                        ));
+                    let Some(Block::If(unless, else_at)) = open.pop() else {
+                        return Err(structural(n, "ENDIF without IF"));
                     };
                     let target = ops.len();
                     match else_at {
@@ -135,14 +163,27 @@ impl Program {
                         }
                     }
                 }
+                Statement::While(c) => {
+                    open.push(Block::While(ops.len()));
+                    ops.push(Op::Unless(c.clone(), 0));
+                }
+                Statement::EndWhile => {
+                    let Some(Block::While(unless)) = open.pop() else {
+                        return Err(structural(n, "ENDWHILE without WHILE"));
+                    };
+                    ops.push(Op::Yield(unless));
+                    let target = ops.len();
+                    if let Op::Unless(_, t) = &mut ops[unless] {
+                        *t = target;
+                    }
+                }
             }
         }
         if !open.is_empty() {
-            self.valid = false;
             return Err(PmacError::new(
                 ERR_STRUCTURE,
                 offset,
-                format!("{} IF without ENDIF", open.len()),
+                format!("{} IF or WHILE without its end", open.len()),
             ));
         }
         self.ops = ops;
@@ -150,12 +191,13 @@ impl Program {
         Ok(())
     }
 
-    /// Run one scan of the compiled program.
-    pub fn scan(&self, store: &mut impl VarStore) {
+    /// Run one scan of the compiled program (from where an ENDWHILE left it).
+    pub fn scan(&mut self, store: &mut impl VarStore) {
         if !self.valid {
             return;
         }
-        let mut pc = 0;
+        let mut pc = self.resume;
+        self.resume = 0;
         while let Some(op) = self.ops.get(pc) {
             pc += 1;
             match op {
@@ -169,6 +211,10 @@ impl Program {
                     }
                 }
                 Op::Jump(target) => pc = *target,
+                Op::Yield(target) => {
+                    self.resume = *target;
+                    return;
+                }
             }
         }
     }
@@ -231,6 +277,8 @@ fn statement_text(s: &Statement) -> String {
         Statement::If(c) => format!("IF ({})", cond_text(c)),
         Statement::Else => "ELSE".into(),
         Statement::EndIf => "ENDIF".into(),
+        Statement::While(c) => format!("WHILE ({})", cond_text(c)),
+        Statement::EndWhile => "ENDWHILE".into(),
     }
 }
 

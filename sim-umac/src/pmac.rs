@@ -179,7 +179,7 @@ impl Controller {
             self.motors[n - 1].servo(&mut self.core.mem, n, &setup);
         }
         let i5 = self.core.ivars[5] as i64;
-        for (n, plc) in self.plcs.iter().enumerate() {
+        for (n, plc) in self.plcs.iter_mut().enumerate() {
             let allowed = if n == 0 { i5 & 1 != 0 } else { i5 & 2 != 0 };
             if allowed && plc.runs() {
                 plc.program.scan(&mut self.core);

@@ -281,7 +281,8 @@ fn shutdown_closes_connections_and_the_limit_holds() {
         s
     };
     let cid = |s: &mut std::net::TcpStream| -> Vec<u8> {
-        s.write_all(&[0x40, 0xBF, 0, 0, 0, 0, 0, 3, b'C', b'I', b'D']).unwrap();
+        s.write_all(&[0x40, 0xBF, 0, 0, 0, 0, 0, 3, b'C', b'I', b'D'])
+            .unwrap();
         let mut buf = [0u8; 64];
         let n = s.read(&mut buf).unwrap_or(0);
         buf[..n].to_vec()
@@ -298,5 +299,8 @@ fn shutdown_closes_connections_and_the_limit_holds() {
     assert!(t.elapsed() < Duration::from_secs(2), "{:?}", t.elapsed());
     let mut buf = [0u8; 8];
     assert_eq!(a.read(&mut buf).unwrap_or(0), 0, "closed by shutdown");
-    assert!(std::net::TcpStream::connect(addr).is_err(), "no longer listening");
+    assert!(
+        std::net::TcpStream::connect(addr).is_err(),
+        "no longer listening"
+    );
 }
