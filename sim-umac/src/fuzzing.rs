@@ -5,17 +5,27 @@
 use crate::command::{execute, Session};
 use crate::pmac::Controller;
 
-/// Run `data` as one GETRESPONSE payload on a fresh controller, then as the
-/// body of a PLC buffer, then a few servo cycles with every PLC enabled.
+/// Run `data` as one GETRESPONSE payload on a fresh controller, then a few
+/// servo cycles with every PLC enabled (target `command_line`).
 pub fn command_bytes(data: &[u8]) {
     let mut c = Controller::new();
     let mut s = Session::new(&mut c);
-    let text = String::from_utf8_lossy(data);
-    let _ = execute(&mut c, &mut s, &text);
-    let _ = execute(&mut c, &mut s, "CLOSE I5=3");
-    let program = format!("OPEN PLC 3 CLEAR\r{text}\rCLOSE\rENABLE PLC 0..31");
-    let _ = execute(&mut c, &mut s, &program);
+    let _ = execute(&mut c, &mut s, &String::from_utf8_lossy(data));
+    let _ = execute(&mut c, &mut s, "CLOSE I5=3 ENABLE PLC 0..31");
     for _ in 0..3 {
+        c.servo_cycle();
+    }
+}
+
+/// Download `data` as the body of PLC 3 (`OPEN PLC 3 CLEAR … CLOSE`), enable
+/// it and scan it a few times (target `plc_program`).
+pub fn plc_bytes(data: &[u8]) {
+    let mut c = Controller::new();
+    let mut s = Session::new(&mut c);
+    let text = String::from_utf8_lossy(data);
+    let program = format!("OPEN PLC 3 CLEAR\r{text}\rCLOSE\rI5=3 ENABLE PLC 3");
+    let _ = execute(&mut c, &mut s, &program);
+    for _ in 0..5 {
         c.servo_cycle();
     }
 }
@@ -88,6 +98,7 @@ mod tests {
         #[test]
         fn arbitrary_bytes_never_panic(data in proptest::collection::vec(any::<u8>(), 0..200)) {
             command_bytes(&data);
+            plc_bytes(&data);
         }
 
         #[test]
@@ -104,6 +115,7 @@ mod tests {
                 line.push(' ');
             }
             command_bytes(line.as_bytes());
+            plc_bytes(line.as_bytes());
         }
     }
 }
