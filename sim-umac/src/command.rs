@@ -75,6 +75,9 @@ impl Target for Controller {
 
     /// A bare controller knows `SIM STEP n` (run n servo cycles) and `SIM CYCLES`.
     fn sim_command(&mut self, c: &mut Cursor<'_>, reply: &mut Reply<'_>) -> Result<(), PmacError> {
+        if self.in_plc_commands() {
+            return Err(c.error("SIM commands cannot come from a PLC"));
+        }
         if c.eat_word("STEP") {
             let at = c.offset();
             let n = c.integer("a cycle count")?;
@@ -887,6 +890,25 @@ mod tests {
         run(&mut c, &mut s, "DISABLE PLC 0");
         run(&mut c, &mut s, "SIM STEP 2");
         assert_eq!(run(&mut c, &mut s, "P2"), "2\r\u{6}");
+    }
+
+    #[test]
+    fn plc_cmd_statements_run_online_commands() {
+        let (mut c, mut s) = setup();
+        run(&mut c, &mut s, "#3O20");
+        assert!(c.core.mem.amp_enable(3));
+        let download = "OPEN PLC 0 CLEAR IF (P1 = 1) CMD\"#3K\" CMD\"SIM STEP 1\" P1 = 2 ENDIF CLOSE ENABLE PLC 0";
+        assert_eq!(run(&mut c, &mut s, download), "\u{6}");
+        run(&mut c, &mut s, "SIM STEP 2");
+        assert!(c.core.mem.amp_enable(3));
+        run(&mut c, &mut s, "P1=1 SIM STEP 1");
+        assert!(!c.core.mem.amp_enable(3), "killed by the PLC's CMD");
+        assert_eq!(c.core.mem.dac(3), 0);
+        assert_eq!(
+            run(&mut c, &mut s, "P1 SIM CYCLES"),
+            "2\r3\r\u{6}",
+            "SIM from a PLC is refused"
+        );
     }
 
     #[test]

@@ -63,6 +63,8 @@ pub enum Tok {
     Question(usize),
     /// `$$$`
     Reset,
+    /// A double-quoted string (`CMD"#1K"`), without its quotes.
+    Str(String),
     /// Any other character (the lexer never fails; the parser refuses it).
     Other(char),
 }
@@ -118,6 +120,17 @@ pub fn tokenize(line: &str) -> Vec<Token> {
                         int: true,
                     },
                     _ => Tok::Other('$'),
+                }
+            }
+        } else if c == b'"' {
+            match line[i + 1..].find('"') {
+                Some(len) => {
+                    i += len + 2;
+                    Tok::Str(line[start + 1..i - 1].to_string())
+                }
+                None => {
+                    i += 1;
+                    Tok::Other('"')
                 }
             }
         } else if c == b'?' {
@@ -271,6 +284,17 @@ mod tests {
         );
         assert_eq!(kinds("@ é"), vec![Tok::Other('@'), Tok::Other('é')]);
         assert_eq!(kinds("$"), vec![Tok::Other('$')]);
+        assert_eq!(
+            kinds("CMD\"#1K ; x\" P1 \"open"),
+            vec![
+                Tok::Word("CMD".into()),
+                Tok::Str("#1K ; x".into()),
+                Tok::Word("P".into()),
+                int(1.0),
+                Tok::Other('"'),
+                Tok::Word("OPEN".into()),
+            ]
+        );
         assert_eq!(
             kinds(".5 2."),
             vec![

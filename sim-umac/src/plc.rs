@@ -29,6 +29,8 @@ pub enum Statement {
     While(Cond),
     /// `ENDWHILE`
     EndWhile,
+    /// `CMD"text"`: issue an online command.
+    Cmd(String),
 }
 
 impl Statement {
@@ -60,6 +62,12 @@ impl Statement {
         if c.eat_word("ENDWHILE") || c.eat_word("ENDW") {
             return Ok(Some(Statement::EndWhile));
         }
+        if c.eat_word("CMD") {
+            return match c.next_tok() {
+                Some(Tok::Str(text)) => Ok(Some(Statement::Cmd(text.clone()))),
+                _ => Err(c.error("CMD needs a double-quoted command")),
+            };
+        }
         Ok(None)
     }
 }
@@ -73,6 +81,8 @@ enum Op {
     Jump(usize),
     /// End the scan; the next one resumes at the target (a WHILE's test).
     Yield(usize),
+    /// Queue an online command.
+    Cmd(String),
 }
 
 /// An open block while compiling.
@@ -133,6 +143,7 @@ impl Program {
         for (n, st) in self.statements.iter().enumerate() {
             match st {
                 Statement::Assign(v, e) => ops.push(Op::Assign(*v, e.clone())),
+                Statement::Cmd(text) => ops.push(Op::Cmd(text.clone())),
                 Statement::If(c) => {
                     open.push(Block::If(ops.len(), None));
                     ops.push(Op::Unless(c.clone(), 0));
@@ -191,8 +202,9 @@ impl Program {
         Ok(())
     }
 
-    /// Run one scan of the compiled program (from where an ENDWHILE left it).
-    pub fn scan(&mut self, store: &mut impl VarStore) {
+    /// Run one scan of the compiled program (from where an ENDWHILE left it);
+    /// `CMD` statements append their command to `commands`.
+    pub fn scan(&mut self, store: &mut impl VarStore, commands: &mut Vec<String>) {
         if !self.valid {
             return;
         }
@@ -215,6 +227,7 @@ impl Program {
                     self.resume = *target;
                     return;
                 }
+                Op::Cmd(text) => commands.push(text.clone()),
             }
         }
     }
@@ -279,6 +292,7 @@ fn statement_text(s: &Statement) -> String {
         Statement::EndIf => "ENDIF".into(),
         Statement::While(c) => format!("WHILE ({})", cond_text(c)),
         Statement::EndWhile => "ENDWHILE".into(),
+        Statement::Cmd(text) => format!("CMD\"{text}\""),
     }
 }
 
@@ -351,7 +365,7 @@ mod tests {
             let mut s = Store::default();
             s.set(p(1), p1);
             s.set(p(2), p2);
-            prog.scan(&mut s);
+            prog.scan(&mut s, &mut Vec::new());
             assert_eq!(s.get(p(10)), want, "P1={p1} P2={p2}");
             assert_eq!(s.get(p(11)), 1.0);
         }
@@ -362,13 +376,32 @@ mod tests {
         let mut prog = program(&["IF (P1 = 1) P2 = P2 + 10 ENDIF P3 = 7"]);
         prog.compile(0).unwrap();
         let mut s = Store::default();
-        prog.scan(&mut s);
+        prog.scan(&mut s, &mut Vec::new());
         assert_eq!(s.get(p(2)), 0.0);
         assert_eq!(s.get(p(3)), 7.0);
         s.set(p(1), 1.0);
-        prog.scan(&mut s);
-        prog.scan(&mut s);
+        prog.scan(&mut s, &mut Vec::new());
+        prog.scan(&mut s, &mut Vec::new());
         assert_eq!(s.get(p(2)), 20.0);
+    }
+
+    #[test]
+    fn cmd_statements_queue_their_commands() {
+        let mut prog = program(&["IF (P1 = 1) CMD\"#1K#2K\" P1 = 0 ENDIF"]);
+        prog.compile(0).unwrap();
+        let mut s = Store::default();
+        let mut commands = Vec::new();
+        prog.scan(&mut s, &mut commands);
+        assert!(commands.is_empty());
+        s.set(p(1), 1.0);
+        prog.scan(&mut s, &mut commands);
+        prog.scan(&mut s, &mut commands);
+        assert_eq!(commands, ["#1K#2K"]);
+        assert_eq!(prog.listing()[1], "CMD\"#1K#2K\"");
+        let line = "CMD P1";
+        let toks = tokenize(line);
+        let mut c = Cursor::new(&toks, line.len());
+        assert_eq!(Statement::parse(&mut c).unwrap_err().code, 3);
     }
 
     #[test]
@@ -385,7 +418,7 @@ mod tests {
             assert_eq!(err.offset, 12);
             assert!(!prog.is_valid());
             let mut s = Store::default();
-            prog.scan(&mut s);
+            prog.scan(&mut s, &mut Vec::new());
         }
     }
 
@@ -419,8 +452,8 @@ mod tests {
                 s.set(p(1), a);
                 s.set(p(2), b);
             }
-            prog.scan(&mut s1);
-            again.scan(&mut s2);
+            prog.scan(&mut s1, &mut Vec::new());
+            again.scan(&mut s2, &mut Vec::new());
             assert_eq!(s1.get(p(3)), s2.get(p(3)));
         }
     }

@@ -93,6 +93,12 @@ pub struct Controller {
     epoch: u64,
     next_session: u64,
     cycles: u64,
+    /// Commands queued by PLC `CMD` statements this cycle.
+    plc_commands: Vec<String>,
+    /// The session PLC commands run in (taken out while they run).
+    plc_session: Option<crate::command::Session>,
+    /// PLC commands are running (SIM commands are refused then).
+    in_plc_commands: bool,
 }
 
 impl Default for Controller {
@@ -120,6 +126,9 @@ impl Controller {
             epoch: 0,
             next_session: 1,
             cycles: 0,
+            plc_commands: Vec::new(),
+            plc_session: None,
+            in_plc_commands: false,
         }
     }
 
@@ -131,6 +140,11 @@ impl Controller {
         } else {
             crate::vars::DEFAULT_I10 / 8_388_608.0 / 1000.0
         }
+    }
+
+    /// Whether the commands of PLC `CMD` statements are running now.
+    pub fn in_plc_commands(&self) -> bool {
+        self.in_plc_commands
     }
 
     /// Servo cycles run since power-on.
@@ -182,11 +196,40 @@ impl Controller {
         for (n, plc) in self.plcs.iter_mut().enumerate() {
             let allowed = if n == 0 { i5 & 1 != 0 } else { i5 & 2 != 0 };
             if allowed && plc.runs() {
-                plc.program.scan(&mut self.core);
+                plc.program.scan(&mut self.core, &mut self.plc_commands);
             }
+        }
+        if !self.plc_commands.is_empty() {
+            self.run_plc_commands();
         }
         self.update_status_words();
         self.cycles += 1;
+    }
+
+    /// Run the commands PLC `CMD` statements queued, in a session of their
+    /// own (I3=2, I6=1); their replies are discarded, errors logged.
+    fn run_plc_commands(&mut self) {
+        let mut session = match self.plc_session.take() {
+            Some(s) => s,
+            None => {
+                let mut s = crate::command::Session::new(self);
+                s.i3 = 2;
+                s.i6 = 1;
+                s
+            }
+        };
+        let commands = std::mem::take(&mut self.plc_commands);
+        self.in_plc_commands = true;
+        for text in &commands {
+            let reply = crate::command::execute(self, &mut session, text);
+            if reply.contains('\u{7}') {
+                tracing::debug!(command = %text, reply = ?reply, "PLC CMD refused");
+            }
+        }
+        self.in_plc_commands = false;
+        self.plc_commands = commands;
+        self.plc_commands.clear();
+        self.plc_session = Some(session);
     }
 
     /// Write the motors' status words to X:$B0/Y:$C0 + $80·(n−1).
