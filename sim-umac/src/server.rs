@@ -500,7 +500,8 @@ fn answer(
 }
 
 /// The raw text of a CTRL_RESPONSE: one CR-terminated item per motor (or
-/// one for global / C.S. status), no ACK. `^K` kills every motor.
+/// one for global / C.S. status), no ACK. `^K` kills every motor and
+/// answers a lone ACK.
 fn control(m: &mut Machine, character: u8) -> String {
     let c = &mut m.controller;
     let motors = 1..=crate::memory::CHANNELS;
@@ -526,6 +527,7 @@ fn control(m: &mut Machine, character: u8) -> String {
             for n in motors {
                 c.motors[n - 1].kill(&mut c.core.mem, n);
             }
+            out.push('\u{6}');
         }
         0x10 => motors.for_each(|n| {
             out.push_str(&format!("{}\r", c.motors[n - 1].position));

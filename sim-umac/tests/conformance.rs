@@ -143,6 +143,12 @@ async fn every_request_code() {
             other => panic!("{other:?}"),
         }
     }
+    c.command("#4O10").await;
+    match c.request(Request::ctrl_response(0x0B).unwrap()).await {
+        Reply::Control(text) => assert_eq!(&text[..], b"\x06"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(c.lines("#4?").await, ["842000000000"], "^K killed motor 4");
     match c.request(Request::ctrl_response(0x18).unwrap()).await {
         Reply::Control(text) => assert_eq!(&text[..], b"\x07ERR003\r"),
         other => panic!("{other:?}"),
