@@ -7,6 +7,15 @@ use std::time::Duration;
 
 #[test]
 fn prints_its_address_serves_and_stops_on_sigterm() {
+    serve_then_signal("-TERM");
+}
+
+#[test]
+fn stops_on_sigint_too() {
+    serve_then_signal("-INT");
+}
+
+fn serve_then_signal(signal: &str) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_sim-umac"))
         .args(["--listen", "127.0.0.1:0", "--timing", "lockstep"])
         .stdout(Stdio::piped())
@@ -30,7 +39,7 @@ fn prints_its_address_serves_and_stops_on_sigterm() {
     let n = s.read(&mut buf).unwrap();
     assert_eq!(&buf[..n], b"1.947  \r\x06");
     let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
+        .args([signal, &child.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
