@@ -135,6 +135,13 @@ pub struct PlantSection {
     /// Override of the parameter deviation of the true plant (fraction).
     #[serde(default)]
     pub deviation: Option<f64>,
+    /// Time from which the plant is the deviated one (s); before it, the
+    /// nominal model (the paper's case 1 switches both at 12 s).
+    #[serde(default)]
+    pub deviation_on_at: f64,
+    /// Friction acts from t = 0 whatever `disturbance_on_at` says.
+    #[serde(default)]
+    pub friction_always_on: bool,
     /// Spring-damper hard stops beyond the limit switches.
     #[serde(default = "yes")]
     pub hard_stops: bool,
@@ -156,6 +163,8 @@ impl Default for PlantSection {
             hcm_config: None,
             disturbance_on_at: 0.0,
             deviation: None,
+            deviation_on_at: 0.0,
+            friction_always_on: false,
             hard_stops: true,
             brakes: true,
             initial_position: [0.0; AXES],
@@ -352,11 +361,13 @@ impl SimConfig {
                 return bad("plant.deviation", format!("{d} is outside 0 to 0.5"));
             }
         }
-        if f.plant.disturbance_on_at.is_nan() || f.plant.disturbance_on_at < 0.0 {
-            return bad(
-                "plant.disturbance_on_at",
-                "must be a time of 0 s or more (inf for never)".into(),
-            );
+        for (key, t) in [
+            ("plant.disturbance_on_at", f.plant.disturbance_on_at),
+            ("plant.deviation_on_at", f.plant.deviation_on_at),
+        ] {
+            if t.is_nan() || t < 0.0 {
+                return bad(key, "must be a time of 0 s or more (inf for never)".into());
+            }
         }
         let limits = &self.hcm.limits;
         for k in 0..AXES {
@@ -449,6 +460,13 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(err.contains("plant.initial_position[0]"), "{err}");
+        let err = SimConfig::from_toml_str("[plant]\ndeviation_on_at = -1.0\n", "t.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("plant.deviation_on_at"), "{err}");
+        let ok =
+            SimConfig::from_toml_str("[plant]\ndisturbance_on_at = inf\n", "t.toml", None).unwrap();
+        assert!(ok.file.plant.disturbance_on_at.is_infinite());
         let err = SimConfig::from_toml_str("[faults]\namp_faults = [9]\n", "t.toml", None)
             .unwrap_err()
             .to_string();

@@ -51,6 +51,8 @@ impl Machine {
         let file = &config.file;
         let mut options = PlantOptions::from_config(hcm);
         options.disturbance_on_at = file.plant.disturbance_on_at;
+        options.deviation_on_at = file.plant.deviation_on_at;
+        options.friction_always_on = file.plant.friction_always_on;
         options.hard_stops = file.plant.hard_stops;
         if let Some(d) = file.plant.deviation {
             options.deviation = d;
