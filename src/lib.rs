@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod ctl;
+pub mod daemon;
 pub mod link;
 pub mod logging;
 pub mod notify;

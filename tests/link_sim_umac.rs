@@ -160,6 +160,7 @@ fn a_late_reply_is_missed_cycles_then_read_for_its_own_request() {
         .unwrap();
     let out = LinkOutputs::default();
     let mut missed = vec![];
+    let sent = Instant::now();
     let got = loop {
         match link
             .exchange(&out, Instant::now() + Duration::from_millis(5))
@@ -170,7 +171,9 @@ fn a_late_reply_is_missed_cycles_then_read_for_its_own_request() {
         }
         assert!(missed.len() < 100);
     };
-    assert!(missed.len() >= 3, "{missed:?}");
+    // The reply came only after the injected delay, as missed cycles until then.
+    assert!(sent.elapsed() >= Duration::from_millis(40));
+    assert!(!missed.is_empty(), "{missed:?}");
     assert_eq!(missed, (1..=missed.len() as u32).collect::<Vec<_>>());
     assert_eq!(link.missed(), 0, "a reply resets the count");
     assert_eq!(got.flags.len(), 8);

@@ -4,14 +4,17 @@
 
 #[path = "support/operator_fake_core.rs"]
 mod fake_core;
+#[path = "support/socket_client.rs"]
+mod socket_client;
 
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use fake_core::{frame, test_config, FakeCore};
 use hcm_gateway::operator::{spawn_core, OperatorError, OperatorServer, ServerSettings};
 use serde_json::{json, Value};
+use socket_client::Client;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::UnixStream;
 use tokio::sync::{oneshot, watch};
@@ -56,60 +59,6 @@ impl Running {
             !self.path.exists(),
             "the socket file is removed at shutdown"
         );
-    }
-}
-
-struct Client {
-    reader: BufReader<tokio::net::unix::OwnedReadHalf>,
-    writer: tokio::net::unix::OwnedWriteHalf,
-    next_id: u64,
-}
-
-impl Client {
-    async fn connect(path: &Path) -> Self {
-        let (r, w) = UnixStream::connect(path).await.unwrap().into_split();
-        Self {
-            reader: BufReader::new(r),
-            writer: w,
-            next_id: 1,
-        }
-    }
-    async fn send_line(&mut self, line: &[u8]) {
-        self.writer.write_all(line).await.unwrap();
-        self.writer.write_all(b"\n").await.unwrap();
-    }
-    async fn read(&mut self) -> Value {
-        let mut line = String::new();
-        let n = tokio::time::timeout(Duration::from_secs(5), self.reader.read_line(&mut line))
-            .await
-            .expect("reply within 5 s")
-            .unwrap();
-        assert!(n > 0, "connection closed");
-        serde_json::from_str(&line).unwrap()
-    }
-    /// Calls a method; returns the whole reply.
-    async fn call(&mut self, method: &str, params: Value) -> Value {
-        let id = self.next_id;
-        self.next_id += 1;
-        let req = json!({ "jsonrpc": "2.0", "id": id, "method": method, "params": params });
-        self.send_line(req.to_string().as_bytes()).await;
-        let reply = self.read().await;
-        assert_eq!(reply["id"], json!(id), "{reply}");
-        assert_eq!(reply["jsonrpc"], "2.0");
-        reply
-    }
-    async fn ok(&mut self, method: &str, params: Value) -> Value {
-        let r = self.call(method, params).await;
-        assert!(r.get("error").is_none(), "{method}: {r}");
-        r["result"].clone()
-    }
-    async fn err(&mut self, method: &str, params: Value) -> (i64, String) {
-        let r = self.call(method, params).await;
-        let e = &r["error"];
-        (
-            e["code"].as_i64().unwrap(),
-            e["message"].as_str().unwrap().to_string(),
-        )
     }
 }
 

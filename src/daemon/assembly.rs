@@ -1,0 +1,120 @@
+//! Wires a running gateway together: the link supervisor, the real-time
+//! loop thread running the gateway cycle, the operator core, and the pump
+//! that turns the loop's telemetry samples into subscriber frames.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::watch;
+
+use super::core::LoopCore;
+use super::cycle::{GatewayCycle, LoopController, LoopState, Sample, Trajectory};
+use crate::config::Config;
+use crate::link::LinkSupervisor;
+use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
+use crate::rt::{LoopConfig, LoopRunner, LoopShared, LoopThread, MonotonicPacer, RtSettings};
+
+/// A running gateway (without its operator socket, which the caller binds).
+pub struct Gateway {
+    pub core: CoreHandle,
+    pub telemetry: watch::Receiver<TelemetryFrame>,
+    pub shared: Arc<LoopShared>,
+    loop_thread: Option<LoopThread<GatewayCycle>>,
+    supervisor: Option<LinkSupervisor>,
+    pump_stop: Arc<AtomicBool>,
+    pump: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Converts a loop sample into what subscribers receive.
+pub fn frame_of(sample: &Sample) -> TelemetryFrame {
+    TelemetryFrame {
+        cycle: sample.cycle,
+        time_s: sample.time.as_secs_f64(),
+        state: sample.state.name().to_string(),
+        position: sample.position,
+        desired: sample.desired,
+        voltage: sample.voltage,
+    }
+}
+
+impl Gateway {
+    /// Starts the supervisor, the loop thread (with the configured core,
+    /// priority and memory locking) and the operator core.
+    pub fn start(
+        config: &Config,
+        controller: Box<dyn LoopController>,
+        trajectories: Vec<Box<dyn Trajectory>>,
+    ) -> std::io::Result<Self> {
+        let (supervisor, port) = LinkSupervisor::spawn(config.umac.clone(), config.axes.clone())?;
+        let (ack_tx, ack_rx) = rtrb::RingBuffer::new(64);
+        let cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx);
+        let (runner, ends) = LoopRunner::new(
+            LoopConfig::new(config.period()),
+            cycle,
+            MonotonicPacer::new(),
+            LoopState::default(),
+        );
+        let settings = RtSettings {
+            core: config.rt.core,
+            priority: Some(config.rt.priority),
+            mlockall: config.rt.mlockall,
+        };
+        let loop_thread = runner.spawn("hcm-rt", settings)?;
+        let shared = ends.shared.clone();
+        let core = spawn_core(LoopCore::new(config, ends.commands, ack_rx, ends.snapshot))?;
+
+        let (tx, rx) = watch::channel(TelemetryFrame::default());
+        let pump_stop = Arc::new(AtomicBool::new(false));
+        let mut samples = ends.telemetry;
+        let stop = pump_stop.clone();
+        let pump = std::thread::Builder::new()
+            .name("telemetry".into())
+            .spawn(move || {
+                while !stop.load(Ordering::Acquire) {
+                    let mut latest = None;
+                    while let Ok(s) = samples.pop() {
+                        latest = Some(s);
+                    }
+                    if let Some(s) = latest {
+                        let _ = tx.send(frame_of(&s));
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            })?;
+        Ok(Self {
+            core,
+            telemetry: rx,
+            shared,
+            loop_thread: Some(loop_thread),
+            supervisor: Some(supervisor),
+            pump_stop,
+            pump: Some(pump),
+        })
+    }
+
+    /// Stops the loop (after outputs were zeroed by the caller's estop or
+    /// disable), the supervisor and the pump.
+    pub fn stop(mut self) {
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        if let Some(t) = self.loop_thread.take() {
+            let _ = t.stop();
+        }
+        if let Some(s) = self.supervisor.take() {
+            s.stop();
+        }
+        self.pump_stop.store(true, Ordering::Release);
+        if let Some(p) = self.pump.take() {
+            let _ = p.join();
+        }
+    }
+}
+
+impl Drop for Gateway {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}

@@ -1,0 +1,152 @@
+//! The daemon core behind the operator socket: turns operator calls into
+//! loop commands (through an SPSC ring), waits for the loop's answer, and
+//! reads state and timing from the loop's published snapshot. Controller
+//! selection and gains are kept here and guarded by the loop's state.
+
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+use super::cycle::{Ack, LoopCommand, LoopState};
+use crate::config::{Config, ControllerConfig};
+use crate::operator::{Call, CallError, Core};
+use crate::rt::LoopSnapshot;
+use crate::safety::{Event, Refusal, State};
+
+/// How long a command may wait for the loop's answer.
+const ACK_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The operator-facing core of a running loop.
+pub struct LoopCore {
+    commands: rtrb::Producer<LoopCommand>,
+    acks: rtrb::Consumer<Ack>,
+    snapshot: triple_buffer::Output<LoopSnapshot<LoopState>>,
+    trajectories: Vec<String>,
+    controller: ControllerConfig,
+    next_id: u64,
+}
+
+impl LoopCore {
+    pub fn new(
+        config: &Config,
+        commands: rtrb::Producer<LoopCommand>,
+        acks: rtrb::Consumer<Ack>,
+        snapshot: triple_buffer::Output<LoopSnapshot<LoopState>>,
+    ) -> Self {
+        Self {
+            commands,
+            acks,
+            snapshot,
+            trajectories: config.trajectory_names().map(String::from).collect(),
+            controller: config.controller.clone(),
+            next_id: 1,
+        }
+    }
+
+    fn latest(&mut self) -> LoopSnapshot<LoopState> {
+        self.snapshot.read().clone()
+    }
+
+    fn state(&mut self) -> State {
+        self.latest().state.state.unwrap_or(State::Disconnected)
+    }
+
+    fn refused(&mut self, refusal: Refusal) -> CallError {
+        let state = self.state();
+        CallError::refused(state, &refusal)
+    }
+
+    /// Sends a command and waits for its answer, and for the snapshot of
+    /// the cycle that carried it out (so a `status` after the reply sees it).
+    fn send(&mut self, make: impl FnOnce(u64) -> LoopCommand) -> Result<Value, CallError> {
+        let id = self.next_id;
+        self.next_id += 1;
+        self.commands
+            .push(make(id))
+            .map_err(|_| CallError::Unavailable)?;
+        let end = Instant::now() + ACK_TIMEOUT;
+        loop {
+            while let Ok(ack) = self.acks.pop() {
+                if ack.id == id {
+                    while self.latest().cycle < ack.cycle && Instant::now() < end {
+                        std::thread::sleep(Duration::from_micros(200));
+                    }
+                    return match ack.result {
+                        Ok(state) => Ok(json!({ "state": state.name() })),
+                        Err(r) => Err(CallError::refused(ack.before, &r)),
+                    };
+                }
+            }
+            if Instant::now() > end {
+                return Err(CallError::Unavailable);
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    fn event(&mut self, event: Event) -> Result<Value, CallError> {
+        self.send(|id| LoopCommand::Event { id, event })
+    }
+}
+
+impl Core for LoopCore {
+    fn call(&mut self, call: Call) -> Result<Value, CallError> {
+        match call {
+            Call::Status => {
+                let snap = self.latest();
+                let s = snap.state;
+                Ok(json!({
+                    "state": s.state.unwrap_or(State::Disconnected).name(),
+                    "link_up": s.link_up,
+                    "fault": s.fault.map(|f| json!({ "code": f.code(), "reason": f.to_string() })),
+                    "controller": self.controller.kind.name(),
+                    "trajectory": s.trajectory.and_then(|i| self.trajectories.get(i).cloned()),
+                    "cycle": snap.cycle,
+                    "missed_cycles": s.missed_cycles,
+                    "link_losses": s.link_losses,
+                    "position": s.position,
+                }))
+            }
+            Call::Enable => self.event(Event::Enable),
+            Call::Disable => self.event(Event::Disable),
+            Call::Stop => self.event(Event::Stop),
+            Call::EStop => self.event(Event::EStop),
+            Call::Reset => self.event(Event::Reset),
+            Call::Run { trajectory } => {
+                let Some(index) = self.trajectories.iter().position(|t| *t == trajectory) else {
+                    return Err(CallError::UnknownTrajectory {
+                        name: trajectory,
+                        available: self.trajectories.clone(),
+                    });
+                };
+                self.send(|id| LoopCommand::Run {
+                    id,
+                    trajectory: index,
+                })
+            }
+            Call::ControllerSet { controller } => {
+                match self.state() {
+                    State::Disconnected | State::Idle => {}
+                    _ => return Err(self.refused(Refusal::InMotion)),
+                }
+                self.controller.kind = controller;
+                Ok(json!({ "controller": controller.name() }))
+            }
+            Call::GainsGet { controller } => {
+                let kind = controller.unwrap_or(self.controller.kind);
+                Ok(json!({ "controller": kind.name(), "gains": self.controller.gains(kind).to_json() }))
+            }
+            Call::GainsSet { gains } => {
+                if matches!(self.state(), State::Running | State::Stopping) {
+                    return Err(self.refused(Refusal::InMotion));
+                }
+                self.controller.set_gains(*gains);
+                Ok(json!({ "controller": gains.kind().name(), "gains": gains.to_json() }))
+            }
+            Call::Stats => Ok(serde_json::to_value(self.latest().timing).unwrap_or(Value::Null)),
+            Call::PmacCommand { .. } => Err(CallError::Link(
+                "raw commands are not passed to the UMAC by this build: the passthrough in the cycle's slack is not wired yet".into(),
+            )),
+        }
+    }
+}

@@ -1,0 +1,431 @@
+//! The gateway's control cycle, run by the real-time loop: take a link from
+//! the supervisor, exchange with the UMAC, unwrap the encoders, compute the
+//! reference (hold, trajectory, or a decelerating stop), ask the plugged-in
+//! controller for voltages, let the safety machine judge them, and queue the
+//! outputs for the next exchange. Operator commands arrive and are answered
+//! through SPSC rings. Nothing here allocates per cycle.
+
+use std::time::{Duration, Instant};
+
+use crate::config::{Config, AXES};
+use crate::link::{dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback};
+use crate::rt::{Cycle, CycleContext};
+use crate::safety::{
+    Action, Event, FaultCause, Feedback, Outputs, Refusal, Safety, SafetyParams, State, Verdict,
+};
+
+/// The desired motion at one instant, in axis units.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Reference {
+    pub position: [f64; AXES],
+    pub velocity: [f64; AXES],
+    pub acceleration: [f64; AXES],
+    pub jerk: [f64; AXES],
+}
+
+impl Reference {
+    /// Standing still at `position`.
+    pub fn hold(position: [f64; AXES]) -> Self {
+        Self {
+            position,
+            ..Self::default()
+        }
+    }
+}
+
+/// A trajectory in joint space (axis units), sampled by time from its start.
+pub trait Trajectory: Send {
+    /// Length in seconds.
+    fn duration(&self) -> f64;
+    /// The reference `t` seconds after the start (held at the end after `duration`).
+    fn sample(&self, t: f64) -> Reference;
+}
+
+/// What the controller sees each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measured {
+    /// Unwrapped positions, axis units.
+    pub position: [f64; AXES],
+    /// Raw ADC readings (motor current).
+    pub adc: [i16; AXES],
+}
+
+/// The controller plugged into the cycle (the ABSMC+NDO / travel
+/// controllers with their estimator implement this). Must not allocate.
+pub trait LoopController: Send {
+    /// Voltages for the next period.
+    fn step(&mut self, measured: &Measured, reference: &Reference, dt: f64) -> [f64; AXES];
+    /// The voltages really applied after the safety verdict.
+    fn applied(&mut self, voltage: &[f64; AXES]);
+    /// Forget all history before a new start.
+    fn reset(&mut self);
+}
+
+/// A command from the operator side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopCommand {
+    Event {
+        id: u64,
+        event: Event,
+    },
+    /// Run the trajectory at this index of the configured table.
+    Run {
+        id: u64,
+        trajectory: usize,
+    },
+}
+
+/// The loop's answer to a command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ack {
+    pub id: u64,
+    /// The cycle that carried it out (its snapshot shows the result).
+    pub cycle: u64,
+    /// The state before the command.
+    pub before: State,
+    pub result: Result<State, Refusal>,
+}
+
+/// What the loop publishes each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LoopState {
+    pub state: Option<State>,
+    pub fault: Option<FaultCause>,
+    pub link_up: bool,
+    pub missed_cycles: u32,
+    pub trajectory: Option<usize>,
+    pub position: [f64; AXES],
+    pub desired: [f64; AXES],
+    pub voltage: [f64; AXES],
+    pub link_losses: u64,
+}
+
+/// A telemetry sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub cycle: u64,
+    pub time: Duration,
+    pub state: State,
+    pub position: [f64; AXES],
+    pub desired: [f64; AXES],
+    pub voltage: [f64; AXES],
+}
+
+/// 24-bit encoder counters to continuous counts.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EncoderUnwrap {
+    last: Option<[i32; AXES]>,
+    total: [i64; AXES],
+}
+
+impl EncoderUnwrap {
+    /// Adds the wrapped difference since the last reading.
+    pub fn update(&mut self, raw: &[i32; AXES]) -> [i64; AXES] {
+        if let Some(last) = self.last {
+            for axis in 0..AXES {
+                // The difference of two 24-bit readings, sign-extended.
+                let d = ((raw[axis].wrapping_sub(last[axis])) << 8) >> 8;
+                self.total[axis] += i64::from(d);
+            }
+        } else {
+            for (total, r) in self.total.iter_mut().zip(raw) {
+                *total = i64::from((r << 8) >> 8);
+            }
+        }
+        self.last = Some(*raw);
+        self.total
+    }
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// The gateway cycle.
+pub struct GatewayCycle {
+    port: LinkPort,
+    link: Option<Box<AsciiCycle>>,
+    safety: Safety,
+    controller: Box<dyn LoopController>,
+    trajectories: Vec<Box<dyn Trajectory>>,
+    counts_per_unit: [f64; AXES],
+    exchange_deadline: Duration,
+    missed_limit: u32,
+    sample_every: u64,
+    acks: rtrb::Producer<Ack>,
+    unwrap: EncoderUnwrap,
+    raw: RawFeedback,
+    measured: Measured,
+    feedback: Feedback,
+    outputs: LinkOutputs,
+    voltage: [f64; AXES],
+    reference: Reference,
+    hold: [f64; AXES],
+    running: Option<usize>,
+    trajectory_time: f64,
+    verdict: Option<Verdict>,
+    link_losses: u64,
+}
+
+impl GatewayCycle {
+    /// Builds the cycle; `acks` carries command answers back.
+    pub fn new(
+        config: &Config,
+        port: LinkPort,
+        controller: Box<dyn LoopController>,
+        trajectories: Vec<Box<dyn Trajectory>>,
+        acks: rtrb::Producer<Ack>,
+    ) -> Self {
+        let mut counts_per_unit = [1.0; AXES];
+        for (c, axis) in counts_per_unit.iter_mut().zip(&config.axes) {
+            *c = axis.counts_per_unit;
+        }
+        let rate = f64::from(config.rt.rate_hz);
+        Self {
+            port,
+            link: None,
+            safety: Safety::new(SafetyParams::from_config(config)),
+            controller,
+            trajectories,
+            counts_per_unit,
+            exchange_deadline: Duration::from_micros(config.umac.exchange_deadline_us),
+            missed_limit: config.umac.missed_cycle_limit,
+            sample_every: (rate / config.operator.telemetry_max_hz).round().max(1.0) as u64,
+            acks,
+            unwrap: EncoderUnwrap::default(),
+            raw: RawFeedback::default(),
+            measured: Measured::default(),
+            feedback: Feedback::default(),
+            outputs: LinkOutputs::default(),
+            voltage: [0.0; AXES],
+            reference: Reference::default(),
+            hold: [0.0; AXES],
+            running: None,
+            trajectory_time: 0.0,
+            verdict: None,
+            link_losses: 0,
+        }
+    }
+
+    pub fn safety(&self) -> &Safety {
+        &self.safety
+    }
+
+    fn lose_link(&mut self, now: Duration) {
+        if let Some(link) = self.link.take() {
+            self.port.give_back(link);
+        }
+        self.link_losses += 1;
+        self.outputs = LinkOutputs::default();
+        let _ = self.safety.handle(Event::LinkDown, now);
+        self.unwrap.reset();
+    }
+
+    fn event(&mut self, event: Event, now: Duration) -> Result<State, Refusal> {
+        let before = self.safety.state();
+        let result = self.safety.handle(event, now);
+        if let Ok(State::Enabled) = result {
+            if before == State::Idle {
+                // Hold where the machine stands; start the controller afresh.
+                self.hold = self.measured.position;
+                self.reference = Reference::hold(self.hold);
+                self.controller.reset();
+            }
+        }
+        result
+    }
+}
+
+impl Cycle for GatewayCycle {
+    type Command = LoopCommand;
+    type Sample = Sample;
+    type Snapshot = LoopState;
+
+    fn command(&mut self, command: LoopCommand, ctx: &CycleContext) {
+        let before = self.safety.state();
+        let (id, result) = match command {
+            LoopCommand::Event { id, event } => (id, self.event(event, ctx.now)),
+            LoopCommand::Run { id, trajectory } => {
+                let result = if trajectory < self.trajectories.len() {
+                    self.event(Event::Run, ctx.now)
+                } else {
+                    Err(Refusal::NotEnabled)
+                };
+                if result.is_ok() {
+                    self.running = Some(trajectory);
+                    self.trajectory_time = 0.0;
+                }
+                (id, result)
+            }
+        };
+        let _ = self.acks.push(Ack {
+            id,
+            cycle: ctx.cycle,
+            before,
+            result,
+        });
+    }
+
+    fn exchange(&mut self, ctx: &CycleContext) {
+        if self.link.is_none() {
+            if let Some(link) = self.port.take() {
+                self.link = Some(link);
+                self.unwrap.reset();
+                let _ = self.safety.handle(Event::LinkUp, ctx.now);
+            } else {
+                self.feedback.missed_cycles = 0;
+                return;
+            }
+        }
+        let Some(link) = self.link.as_mut() else {
+            return;
+        };
+        let deadline = Instant::now() + self.exchange_deadline;
+        match link.exchange(&self.outputs, deadline) {
+            Ok(CycleOutcome::Fresh(raw)) => {
+                self.raw = raw;
+                let counts = self.unwrap.update(&raw.encoder);
+                for ((p, c), scale) in self
+                    .measured
+                    .position
+                    .iter_mut()
+                    .zip(counts)
+                    .zip(self.counts_per_unit)
+                {
+                    *p = c as f64 / scale;
+                }
+                self.measured.adc = raw.adc;
+                self.feedback.position = self.measured.position;
+                self.feedback.limit_plus = raw.limit_plus();
+                self.feedback.limit_minus = raw.limit_minus();
+                self.feedback.amp_fault = raw.amp_fault();
+                self.feedback.missed_cycles = 0;
+            }
+            Ok(CycleOutcome::Missed { consecutive }) => {
+                self.feedback.missed_cycles = consecutive;
+                if consecutive >= self.missed_limit {
+                    // Let the safety check latch the missed-cycle fault
+                    // first, then drop the link (it is out of step).
+                    let fb = self.feedback;
+                    let out = Outputs {
+                        voltage: self.voltage,
+                        desired: self.reference.position,
+                    };
+                    self.safety.check(&fb, &out, ctx.now);
+                    self.lose_link(ctx.now);
+                }
+            }
+            Err(_) => self.lose_link(ctx.now),
+        }
+    }
+
+    fn compute(&mut self, ctx: &CycleContext) {
+        let dt = ctx.period.as_secs_f64();
+        self.feedback.overrun_streak = ctx.overrun_streak;
+        // Advance the trajectory by the speed the last verdict allowed.
+        let speed = match self.verdict.map(|v| v.action) {
+            Some(Action::Track) => 1.0,
+            Some(Action::Ramp { speed_scale }) => speed_scale,
+            _ => 0.0,
+        };
+        if let Some(index) = self.running {
+            if let Some(t) = self.trajectories.get(index) {
+                self.trajectory_time = (self.trajectory_time + dt * speed).min(t.duration());
+                self.reference = t.sample(self.trajectory_time);
+            }
+        }
+        let state = self.safety.state();
+        let powered = matches!(
+            state,
+            State::Enabled | State::Running | State::Stopping | State::Fault
+        );
+        self.voltage = if powered && self.link.is_some() {
+            self.controller.step(&self.measured, &self.reference, dt)
+        } else {
+            [0.0; AXES]
+        };
+        let outputs = Outputs {
+            voltage: self.voltage,
+            desired: self.reference.position,
+        };
+        let verdict = self.safety.check(&self.feedback, &outputs, ctx.now);
+        verdict.apply(&mut self.voltage);
+        self.controller.applied(&self.voltage);
+        self.verdict = Some(verdict);
+
+        let done = self
+            .running
+            .and_then(|i| self.trajectories.get(i))
+            .is_some_and(|t| self.trajectory_time >= t.duration());
+        match verdict.state {
+            State::Running | State::Stopping if done => {
+                let _ = self.safety.handle(Event::TrajectoryDone, ctx.now);
+                self.hold = self.reference.position;
+                self.running = None;
+            }
+            State::Enabled if self.running.is_some() => {
+                // A controlled stop came to rest: hold there.
+                self.hold = self.reference.position;
+                self.running = None;
+            }
+            State::Enabled => self.reference = Reference::hold(self.hold),
+            State::Disconnected | State::Idle => {
+                self.running = None;
+                self.reference = Reference::hold(self.measured.position);
+            }
+            _ => {}
+        }
+        for axis in 0..AXES {
+            self.outputs.dac[axis] = dac_from_volts(self.voltage[axis]);
+            self.outputs.amp_enable[axis] =
+                verdict.amplifiers_on() && !verdict.zero_axes.contains(axis);
+        }
+    }
+
+    fn snapshot(&self, _ctx: &CycleContext, out: &mut LoopState) {
+        *out = LoopState {
+            state: Some(self.safety.state()),
+            fault: self.safety.fault(),
+            link_up: self.link.is_some(),
+            missed_cycles: self.feedback.missed_cycles,
+            trajectory: self.running,
+            position: self.measured.position,
+            desired: self.reference.position,
+            voltage: self.voltage,
+            link_losses: self.link_losses,
+        };
+    }
+
+    fn sample(&mut self, ctx: &CycleContext) -> Option<Sample> {
+        (ctx.cycle % self.sample_every == 0).then_some(Sample {
+            cycle: ctx.cycle,
+            time: ctx.now,
+            state: self.safety.state(),
+            position: self.measured.position,
+            desired: self.reference.position,
+            voltage: self.voltage,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn encoder_unwrap_follows_the_24_bit_wrap_both_ways() {
+        let mut u = EncoderUnwrap::default();
+        let top = (1 << 23) - 1; // largest positive 24-bit count
+        let mut raw = [0i32; AXES];
+        raw[0] = top - 10;
+        raw[1] = -(1 << 23) + 5;
+        assert_eq!(u.update(&raw)[0], i64::from(top - 10));
+        // Axis 1 counts up through the wrap, axis 2 down through it.
+        raw[0] = -(1 << 23) + 9; // top + 20 after wrapping
+        raw[1] = top - 4; // -(1 << 23) - 10 after wrapping
+        let total = u.update(&raw);
+        assert_eq!(total[0], i64::from(top) + 10);
+        assert_eq!(total[1], -(1 << 23) + 5 - 10);
+        u.reset();
+        assert_eq!(u.update(&[7; AXES]), [7; AXES]);
+    }
+}

@@ -1,0 +1,14 @@
+//! The daemon proper: the gateway control cycle run by the real-time loop
+//! (`cycle`), the core that serves operator calls from the loop's rings
+//! and snapshot (`core`), and the wiring of a running gateway (`assembly`).
+
+pub mod assembly;
+pub mod core;
+pub mod cycle;
+
+pub use self::core::LoopCore;
+pub use assembly::{frame_of, Gateway};
+pub use cycle::{
+    Ack, EncoderUnwrap, GatewayCycle, LoopCommand, LoopController, LoopState, Measured, Reference,
+    Sample, Trajectory,
+};

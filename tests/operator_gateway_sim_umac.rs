@@ -1,0 +1,207 @@
+//! The whole gateway against sim-umac over loopback TCP: operator socket →
+//! core → SPSC ring → real-time loop → safety → UMAC link → simulated
+//! machine, and back. A test controller (a PD on the travel axes, standing
+//! in for the control helper's controllers) closes the loop. Shows: a
+//! trajectory run to its end, a tripped limit switch latching a fault with
+//! that axis's output zero, sim-umac killed mid-run (link fault, fault held
+//! after it returns until `reset`).
+
+#[path = "support/socket_client.rs"]
+mod socket_client;
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use hcm_gateway::config::{Config, AXES};
+use hcm_gateway::daemon::{Gateway, LoopController, Measured, Reference, Trajectory};
+use hcm_gateway::link::Connection;
+use hcm_gateway::operator::{OperatorServer, ServerSettings};
+use serde_json::{json, Value};
+use sim_umac::{SimConfig, SimHandle, TimingMode};
+use socket_client::Client;
+
+const TRAVEL: usize = 6;
+
+/// PD position control on every axis, from differenced positions; gains
+/// in DAC volts per unit (sliders, wheels, travel).
+struct Pd {
+    last: Option<[f64; AXES]>,
+}
+
+const KP: [f64; AXES] = [200.0, 200.0, 200.0, 200.0, 5.0, 5.0, 100.0, 100.0];
+const KD: [f64; AXES] = [2.0, 2.0, 2.0, 2.0, 0.0, 0.0, 3.0, 3.0];
+
+impl LoopController for Pd {
+    fn step(&mut self, m: &Measured, r: &Reference, dt: f64) -> [f64; AXES] {
+        let mut v = [0.0; AXES];
+        let last = self.last.unwrap_or(m.position);
+        for axis in 0..AXES {
+            let speed = (m.position[axis] - last[axis]) / dt;
+            v[axis] = (KP[axis] * (r.position[axis] - m.position[axis])
+                + KD[axis] * (r.velocity[axis] - speed))
+                .clamp(-10.0, 10.0);
+        }
+        self.last = Some(m.position);
+        v
+    }
+    fn applied(&mut self, _: &[f64; AXES]) {}
+    fn reset(&mut self) {
+        self.last = None;
+    }
+}
+
+/// A smooth 10 mm move of travel axis 1 over 1 s, from where it starts.
+struct Move {
+    start: [f64; AXES],
+}
+
+impl Trajectory for Move {
+    fn duration(&self) -> f64 {
+        1.0
+    }
+    fn sample(&self, t: f64) -> Reference {
+        let s = (t / self.duration()).clamp(0.0, 1.0);
+        let shape = (1.0 - (std::f64::consts::PI * s).cos()) / 2.0;
+        let rate = std::f64::consts::PI / 2.0 * (std::f64::consts::PI * s).sin();
+        let mut r = Reference::hold(self.start);
+        r.position[TRAVEL] += 0.01 * shape;
+        r.velocity[TRAVEL] = 0.01 * rate / self.duration();
+        r
+    }
+}
+
+fn sim_at(addr: SocketAddr) -> SimHandle {
+    let mut c = SimConfig::shipped();
+    c.file.server.listen = addr;
+    c.file.timing.mode = TimingMode::Realtime;
+    sim_umac::spawn(c).unwrap()
+}
+
+async fn wait_for(c: &mut Client, what: &str, ok: impl Fn(&Value) -> bool) -> Value {
+    let end = Instant::now() + Duration::from_secs(5);
+    loop {
+        let s = c.ok("status", json!({})).await;
+        if ok(&s) {
+            return s;
+        }
+        assert!(Instant::now() < end, "timed out waiting for {what}: {s}");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+/// Sends a sim-only command over a second connection to the simulator
+/// (setting that session's reply framing first, in the same line).
+fn sim_command(addr: SocketAddr, command: &str) {
+    let mut conn = Connection::connect(addr, Duration::from_secs(1)).unwrap();
+    conn.command(&format!("I3=2 I6=1 {command}"), Duration::from_secs(1))
+        .unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn operator_drives_the_machine_through_the_gateway() {
+    let sim = sim_at("127.0.0.1:0".parse().unwrap());
+    let addr = sim.local_addr();
+    let dir = tempfile::tempdir().unwrap();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml");
+    let mut config = Config::load(&path).unwrap();
+    config.umac.address = addr.to_string();
+    config.umac.reconnect_backoff_initial_ms = 10;
+    config.umac.reconnect_backoff_max_ms = 50;
+    config.rt.rate_hz = 500;
+    config.rt.mlockall = false;
+    config.umac.exchange_deadline_us = 1500;
+    config.operator.socket_path = dir.path().join("gw.sock");
+    config
+        .trajectories
+        .insert("move".into(), dir.path().join("move"));
+
+    let gateway = Gateway::start(
+        &config,
+        Box::new(Pd { last: None }),
+        vec![Box::new(Move { start: [0.0; AXES] })],
+    )
+    .unwrap();
+    let server = OperatorServer::bind(
+        ServerSettings::from(&config.operator),
+        gateway.core.clone(),
+        gateway.telemetry.clone(),
+    )
+    .unwrap();
+    let socket = server.path().to_path_buf();
+    tokio::spawn(server.serve(std::future::pending()));
+    let mut c = Client::connect(&socket).await;
+
+    // The supervisor connects; the loop comes up idle.
+    wait_for(&mut c, "idle", |s| {
+        s["state"] == "idle" && s["link_up"] == true
+    })
+    .await;
+    assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
+    assert_eq!(
+        c.ok("run", json!({ "trajectory": "move" })).await["state"],
+        "running"
+    );
+    let done = wait_for(&mut c, "the move to end", |s| {
+        s["state"] != "running" && s["trajectory"].is_null()
+    })
+    .await;
+    assert_eq!(done["state"], "enabled", "{done}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let s = c.ok("status", json!({})).await;
+    let x = s["position"][TRAVEL].as_f64().unwrap();
+    // A plain PD stands in for the real controller: it gets close, with
+    // some friction offset; tracking accuracy is the controllers' test.
+    assert!(
+        (x - 0.01).abs() < 0.004,
+        "travel axis at {x} m, wanted 0.01 m: {s}"
+    );
+    let stats = c.ok("stats", json!({})).await;
+    assert!(
+        stats["exchange"]["count"].as_u64().unwrap() > 100,
+        "{stats}"
+    );
+
+    // A limit switch trips: fault latched, that axis's output zero.
+    sim_command(addr, "SIM FAULT LIMIT 3 PLUS");
+    let s = wait_for(&mut c, "the limit fault", |s| s["state"] == "fault").await;
+    assert_eq!(s["fault"]["code"], "limit_switch", "{s}");
+    assert_eq!(s["fault"]["reason"], "axis 3: + limit switch tripped");
+    // Every sample taken in the fault has axis 3's output at zero.
+    let mut t = gateway.telemetry.clone();
+    let mut seen = 0;
+    while seen < 5 {
+        t.changed().await.unwrap();
+        let frame = t.borrow_and_update().clone();
+        if frame.state == "fault" {
+            assert_eq!(frame.voltage[2], 0.0, "{frame:?}");
+            seen += 1;
+        }
+    }
+    // Reset clears the latch; enable is refused while the switch is on.
+    assert_eq!(c.ok("reset", json!({})).await["state"], "idle");
+    let (code, msg) = c.err("enable", json!({})).await;
+    assert_eq!(code, -32000);
+    assert!(msg.contains("axis 3 is on its + limit switch"), "{msg}");
+    sim_command(addr, "SIM FAULT LIMIT 3 OFF");
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
+
+    // sim-umac killed mid-run: a link fault, held after it returns.
+    c.ok("run", json!({ "trajectory": "move" })).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    sim.shutdown();
+    let s = wait_for(&mut c, "the link fault", |s| s["state"] == "fault").await;
+    let code = s["fault"]["code"].as_str().unwrap().to_string();
+    assert!(code == "link_lost" || code == "link_missed_cycles", "{s}");
+    assert_eq!(s["link_up"], false);
+    let sim = sim_at(addr);
+    let s = wait_for(&mut c, "the reconnect", |s| s["link_up"] == true).await;
+    assert_eq!(
+        s["state"], "fault",
+        "a reconnect never clears the fault: {s}"
+    );
+    assert_eq!(c.ok("reset", json!({})).await["state"], "idle");
+    assert_eq!(c.ok("estop", json!({})).await["state"], "fault");
+    gateway.stop();
+    sim.shutdown();
+}
