@@ -4,7 +4,9 @@
 //! the loop over eight servo drives with the ABSMC+NDO controller in a pinned
 //! real-time thread, and serves operators over a local Unix socket.
 
+pub mod commands;
 pub mod config;
+pub mod control;
 pub mod ctl;
 pub mod daemon;
 pub mod link;
@@ -13,3 +15,4 @@ pub mod notify;
 pub mod operator;
 pub mod rt;
 pub mod safety;
+pub mod simulate;

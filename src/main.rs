@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use hcm_gateway::commands;
 use hcm_gateway::ctl;
 use hcm_gateway::logging::{self, LogFormat};
 
@@ -28,6 +29,8 @@ enum Command {
     },
     /// Talk to a running daemon over its operator socket.
     Ctl(ctl::CtlArgs),
+    /// Run the paper's simulation case offline and print the RMSE per joint.
+    Simulate(commands::simulate::SimulateArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +39,16 @@ fn main() -> ExitCode {
     match cli.command {
         Command::CheckConfig { file } => check_config(&file),
         Command::Ctl(args) => ctl::run(args),
+        Command::Simulate(args) => match commands::simulate::execute(&args) {
+            Ok(report) => {
+                println!("{report}");
+                ExitCode::SUCCESS
+            }
+            Err(error) => {
+                eprintln!("hcm-gateway simulate: {error}");
+                ExitCode::FAILURE
+            }
+        },
     }
 }
 
