@@ -28,8 +28,8 @@ struct Pd {
     last: Option<[f64; AXES]>,
 }
 
-const KP: [f64; AXES] = [200.0, 200.0, 200.0, 200.0, 5.0, 5.0, 100.0, 100.0];
-const KD: [f64; AXES] = [2.0, 2.0, 2.0, 2.0, 0.0, 0.0, 3.0, 3.0];
+const KP: [f64; AXES] = [400.0, 400.0, 400.0, 400.0, 12.0, 12.0, 200.0, 200.0];
+const KD: [f64; AXES] = [4.0, 4.0, 4.0, 4.0, 0.0, 0.0, 6.0, 6.0];
 
 impl LoopController for Pd {
     fn step(&mut self, m: &Measured, r: &Reference, dt: f64) -> [f64; AXES] {
@@ -142,7 +142,7 @@ async fn operator_drives_the_machine_through_the_gateway() {
         "running"
     );
     let done = wait_for(&mut c, "the move to end", |s| {
-        s["state"] != "running" && s["trajectory"].is_null()
+        s["state"] == "fault" || (s["state"] != "running" && s["trajectory"].is_null())
     })
     .await;
     assert_eq!(done["state"], "enabled", "{done}");

@@ -326,19 +326,16 @@ async fn survives_ten_thousand_malformed_lines_overlong_lines_and_abrupt_disconn
     drop(writer.await.unwrap());
 
     // Abrupt disconnects: mid-line, mid-overlong-line, right after a request.
+    // (A write may fail when the server is momentarily full and has already
+    // refused the connection; that is one more abrupt end.)
     for i in 0..50 {
         let mut s = UnixStream::connect(&server.path).await.unwrap();
-        match i % 3 {
-            0 => s
-                .write_all(br#"{"jsonrpc":"2.0","id":1,"meth"#)
-                .await
-                .unwrap(),
-            1 => s.write_all(&vec![b'z'; 5000]).await.unwrap(),
-            _ => s
-                .write_all(b"{\"jsonrpc\":\"2.0\",\"id\":1,\"method\":\"status\"}\n")
-                .await
-                .unwrap(),
-        }
+        let bytes: Vec<u8> = match i % 3 {
+            0 => br#"{"jsonrpc":"2.0","id":1,"meth"#.to_vec(),
+            1 => vec![b'z'; 5000],
+            _ => b"{\"jsonrpc\":\"2.0\",\"id\":1,\"method\":\"status\"}\n".to_vec(),
+        };
+        let _ = s.write_all(&bytes).await;
         drop(s);
     }
     // A client that subscribes and vanishes without reading.
@@ -351,8 +348,21 @@ async fn survives_ten_thousand_malformed_lines_overlong_lines_and_abrupt_disconn
     tokio::time::sleep(Duration::from_millis(50)).await;
     drop(s);
 
-    let mut c = Client::connect(&server.path).await;
-    assert_eq!(c.ok("status", json!({})).await["state"], "idle");
+    // The server is still up: `status` answers (once the vanished
+    // clients' places are freed, if they were all taken).
+    let end = std::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let mut c = Client::connect(&server.path).await;
+        c.send_line(br#"{"jsonrpc":"2.0","id":1,"method":"status"}"#)
+            .await;
+        let r = c.read().await;
+        if r["error"]["code"] == -32001 && std::time::Instant::now() < end {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            continue;
+        }
+        assert_eq!(r["result"]["state"], "idle", "{r}");
+        break;
+    }
     server.shutdown().await;
 }
 
