@@ -11,16 +11,14 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use hcm_model::{
-    HcmConfig, HcmDynamics, Plant, PlantOptions, Sensors, Trajectory, TravelAxis, Vector, AXES,
-};
+use hcm_model::{HcmConfig, Plant, PlantOptions, Sensors, Trajectory, Vector, AXES};
 use serde::Serialize;
 
 use crate::control::chattering::{self, Chattering};
-use crate::control::gains::{paper_hcm, single_joint, Law};
+use crate::control::gains::Law;
+pub use crate::control::AxisControllers;
 use crate::control::{
-    BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired,
-    EstimatorConfig, GainError, Measurement, Output, PerJoint, ResistiveTerm, StateEstimator,
+    EstimatorConfig, GainError, Output, ResistiveTerm, StateEstimator, Switching,
 };
 
 /// Axis names in the model's order.
@@ -76,6 +74,11 @@ pub struct RunOptions {
     pub estimator: EstimatorConfig,
     /// The voltage law's resistive term.
     pub resistive_term: ResistiveTerm,
+    /// Initial switching gain `δ̂(0)` of the sliding laws (A/s; the paper
+    /// does not give it).
+    pub delta_initial: f64,
+    /// The switching function of the sliding laws (the paper's `sgn` by default).
+    pub switching: Switching,
 }
 
 impl RunOptions {
@@ -88,6 +91,8 @@ impl RunOptions {
             record: false,
             estimator: EstimatorConfig::default(),
             resistive_term: ResistiveTerm::default(),
+            delta_initial: 0.0,
+            switching: Switching::Sign,
         }
     }
 }
@@ -160,8 +165,8 @@ pub struct RunResult {
     pub rmse_after: Option<[f64; AXES]>,
     /// Largest |error| per axis.
     pub max_error: [f64; AXES],
-    /// Chattering of each axis' voltage.
-    pub chattering: [Chattering; AXES],
+    /// The applied voltage of every cycle (after the DAC).
+    pub voltages: Vec<[f64; AXES]>,
     /// Cycles in which some voltage was clamped.
     pub clamped_cycles: usize,
     /// Every cycle, when recorded.
@@ -177,6 +182,9 @@ pub enum SimulateError {
     /// The model's configuration could not be loaded.
     #[error(transparent)]
     Config(#[from] hcm_model::ConfigError),
+    /// The requested simulated time is not a positive number of periods.
+    #[error("duration {0} s: must be a positive number of seconds, at least one control period")]
+    Duration(f64),
     /// The CSV could not be written.
     #[error("{path}: {source}")]
     Io {
@@ -185,102 +193,6 @@ pub enum SimulateError {
         /// The operating system's reason.
         source: std::io::Error,
     },
-}
-
-fn split_desired(all: &hcm_model::DesiredState) -> (Desired<6>, [Desired<1>; 2]) {
-    let six = Desired {
-        position: all.q.fixed_rows::<6>(0).into_owned(),
-        velocity: all.qd.fixed_rows::<6>(0).into_owned(),
-        acceleration: all.qdd.fixed_rows::<6>(0).into_owned(),
-        jerk: all.qddd.fixed_rows::<6>(0).into_owned(),
-    };
-    let one = |k: usize| Desired {
-        position: Vector::<1>::new(all.q[k]),
-        velocity: Vector::<1>::new(all.qd[k]),
-        acceleration: Vector::<1>::new(all.qdd[k]),
-        jerk: Vector::<1>::new(all.qddd[k]),
-    };
-    (six, [one(6), one(7)])
-}
-
-fn split_measurement(all: &Measurement<AXES>) -> (Measurement<6>, [Measurement<1>; 2]) {
-    let six = Measurement {
-        position: all.position.fixed_rows::<6>(0).into_owned(),
-        velocity: all.velocity.fixed_rows::<6>(0).into_owned(),
-        current: all.current.fixed_rows::<6>(0).into_owned(),
-    };
-    let one = |k: usize| Measurement {
-        position: Vector::<1>::new(all.position[k]),
-        velocity: Vector::<1>::new(all.velocity[k]),
-        current: Vector::<1>::new(all.current[k]),
-    };
-    (six, [one(6), one(7)])
-}
-
-/// The eight-axis controller set the simulator (and the daemon) runs.
-pub struct AxisControllers {
-    /// Axes 1–6.
-    pub hcm: BacksteppingController<HcmDynamics, 6>,
-    /// Axes 7 and 8.
-    pub travel: [BacksteppingController<TravelAxis, 1>; 2],
-}
-
-impl AxisControllers {
-    /// The paper's gains for `law` on the nominal models; the travel axes
-    /// take the sliders' gains.
-    pub fn paper(
-        law: Law,
-        hcm: HcmDynamics,
-        travel: [TravelAxis; 2],
-        voltage_limit: f64,
-        resistive_term: ResistiveTerm,
-    ) -> Result<Self, GainError> {
-        let gains = paper_hcm(law);
-        let travel_gains = single_joint(&gains, 0);
-        let config = |gains: ControllerGains<6>| ControllerConfig {
-            resistive_term,
-            ..ControllerConfig::new(gains, PerJoint::splat(voltage_limit))
-        };
-        let travel_config = ControllerConfig {
-            resistive_term,
-            ..ControllerConfig::new(travel_gains, PerJoint::splat(voltage_limit))
-        };
-        let [left, right] = travel;
-        Ok(Self {
-            hcm: BacksteppingController::new(hcm, config(gains))?,
-            travel: [
-                BacksteppingController::new(left, travel_config)?,
-                BacksteppingController::new(right, travel_config)?,
-            ],
-        })
-    }
-
-    /// Steps all three controllers; returns the eight voltages and outputs.
-    pub fn step(
-        &mut self,
-        measured: &Measurement<AXES>,
-        desired: &hcm_model::DesiredState,
-        dt: f64,
-    ) -> ([f64; AXES], Output<6>, [Output<1>; 2]) {
-        let (m6, [m7, m8]) = split_measurement(measured);
-        let (d6, [d7, d8]) = split_desired(desired);
-        let o6 = self.hcm.step(&m6, &d6, dt);
-        let o7 = self.travel[0].step(&m7, &d7, dt);
-        let o8 = self.travel[1].step(&m8, &d8, dt);
-        let mut u = [0.0; AXES];
-        u[..6].copy_from_slice(o6.voltage.as_slice());
-        u[6] = o7.voltage[0];
-        u[7] = o8.voltage[0];
-        (u, o6, [o7, o8])
-    }
-
-    /// Tells the controllers which voltages the DAC really produced.
-    pub fn applied(&mut self, u: &[f64; AXES]) {
-        self.hcm
-            .applied_voltage(&Vector::<6>::from_column_slice(&u[..6]));
-        self.travel[0].applied_voltage(&Vector::<1>::new(u[6]));
-        self.travel[1].applied_voltage(&Vector::<1>::new(u[7]));
-    }
 }
 
 fn gather(
@@ -305,26 +217,14 @@ pub fn run(
 ) -> Result<RunResult, SimulateError> {
     options.estimator.validate()?;
     let switch_on = options.case.disturbance_on_at();
-    let deviated = PlantOptions {
-        disturbance_on_at: switch_on,
-        ..PlantOptions::from_config(config)
-    };
     // The paper's lumped disturbances include the model error (w1, w2 in
-    // eq. 4), and case 1 has "no disturbances" before the switch-on: there
-    // the machine is the nominal one, and the deviated machine takes over
-    // the state at the switch-on.
-    let (mut plant, mut deviated_later) = if switch_on > 0.0 {
-        let nominal = PlantOptions {
-            deviation: 0.0,
-            ..deviated
-        };
-        (
-            Plant::new(config, nominal),
-            Some(Plant::new(config, deviated)),
-        )
-    } else {
-        (Plant::new(config, deviated), None)
+    // eq. 4), and case 1 has "no disturbances" before the switch-on: the
+    // plant is the nominal machine until then (`deviation_on_at`).
+    let plant_options = match options.case {
+        Case::One => PlantOptions::case1(config),
+        Case::Two => PlantOptions::case2(config),
     };
+    let mut plant = Plant::new(config, plant_options);
     let sensors = Sensors::from_config(config);
     let mut controllers = AxisControllers::paper(
         options.law,
@@ -336,10 +236,14 @@ pub fn run(
         config.drive.voltage_limit,
         options.resistive_term,
     )?;
+    controllers.set_sliding_options(options.delta_initial, options.switching)?;
     let mut estimator = StateEstimator::<AXES>::new(options.estimator);
 
     let period = 1.0 / config.plant.control_rate_hz;
     let duration = options.duration.unwrap_or_else(|| trajectory.duration());
+    if !(duration.is_finite() && duration >= period) {
+        return Err(SimulateError::Duration(duration));
+    }
     let cycles = (duration / period).round() as usize;
     let start = trajectory.eval(0.0);
     let rest = plant.rest_state(&start.q);
@@ -357,12 +261,6 @@ pub fn run(
 
     for k in 0..cycles {
         let t = k as f64 * period;
-        if t >= switch_on {
-            if let Some(mut later) = deviated_later.take() {
-                later.set_state(*plant.state());
-                plant = later;
-            }
-        }
         let truth = *plant.state();
         let q: [f64; AXES] = truth.q.into();
         let i: [f64; AXES] = truth.i.into();
@@ -422,10 +320,6 @@ pub fn run(
         plant.advance(&applied, t, period);
     }
 
-    let chattering = std::array::from_fn(|a| {
-        let signal: Vec<f64> = voltages.iter().map(|u| u[a]).collect();
-        chattering::measure(&signal, period, 50.0)
-    });
     Ok(RunResult {
         case: options.case,
         law: options.law,
@@ -435,11 +329,25 @@ pub fn run(
         rmse_before: before.rmse(),
         rmse_after: after.rmse(),
         max_error,
-        chattering,
+        voltages,
         clamped_cycles,
         records,
     })
 }
+
+impl RunResult {
+    /// Chattering of each axis' voltage: total variation per second and the
+    /// RMS above 50 Hz (post-processing, not part of the closed loop).
+    pub fn chattering(&self) -> [Chattering; AXES] {
+        std::array::from_fn(|a| {
+            let signal: Vec<f64> = self.voltages.iter().map(|u| u[a]).collect();
+            chattering::measure(&signal, self.period, CHATTERING_CUTOFF_HZ)
+        })
+    }
+}
+
+/// The cut-off above which voltage content counts as chattering (Hz).
+pub const CHATTERING_CUTOFF_HZ: f64 = 50.0;
 
 /// Writes every recorded cycle of `result` to `dir/case<N>-<law>.csv`.
 pub fn write_csv(result: &RunResult, dir: &Path) -> Result<PathBuf, SimulateError> {
