@@ -28,6 +28,8 @@ enum Command {
         /// The TOML file to check.
         file: PathBuf,
     },
+    /// Run the daemon: UMAC link, real-time loop, operator socket.
+    Run(hcm_gateway::daemon::run::RunArgs),
     /// Talk to a running daemon over its operator socket.
     Ctl(ctl::CtlArgs),
     /// Run the paper's simulation case offline and print the RMSE per joint.
@@ -39,6 +41,7 @@ fn main() -> ExitCode {
     logging::init(cli.log_format);
     match cli.command {
         Command::CheckConfig { file } => check_config(&file),
+        Command::Run(args) => hcm_gateway::daemon::run::run(args),
         Command::Ctl(args) => ctl::run(args),
         Command::Simulate(args) => match commands::simulate::execute(&args) {
             Ok(report) => {

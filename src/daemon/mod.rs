@@ -5,6 +5,8 @@
 pub mod assembly;
 pub mod core;
 pub mod cycle;
+pub mod paper;
+pub mod run;
 
 pub use self::core::LoopCore;
 pub use assembly::{frame_of, Gateway};

@@ -1,0 +1,117 @@
+//! The paper's controllers plugged into the gateway cycle: the state
+//! estimator and the eight-axis backstepping family (`control::AxisControllers`)
+//! on the nominal `hcm-model`, with the conversions between the link's units
+//! (DAC volts, ADC counts) and the controllers' (motor volts, amperes); and
+//! `hcm-model` trajectories as the cycle's trajectories.
+
+use hcm_model::{DesiredState, HcmConfig, HcmDynamics, TravelAxis, Vector, AXES};
+
+use super::cycle::{LoopController, Measured, Reference, Trajectory};
+use crate::config::ControllerKind;
+use crate::control::gains::Law;
+use crate::control::{
+    AxisControllers, Controller, EstimatorConfig, GainError, ResistiveTerm, StateEstimator,
+};
+
+fn law(kind: ControllerKind) -> Law {
+    match kind {
+        ControllerKind::AbsmcNdo => Law::AbsmcNdo,
+        ControllerKind::Absmc => Law::Absmc,
+        ControllerKind::Bc => Law::Bc,
+    }
+}
+
+/// ABSMC+NDO (or ABSMC, BC) on axes 1–6 and the travel law on 7–8.
+pub struct PaperController {
+    controllers: AxisControllers,
+    estimator: StateEstimator<AXES>,
+    /// Motor volts per DAC volt.
+    amplifier_gain: f64,
+    /// Amperes per ADC count, per axis.
+    amps_per_count: [f64; AXES],
+}
+
+impl PaperController {
+    /// The paper's gains for `kind` on the nominal model of `hcm`.
+    pub fn new(kind: ControllerKind, hcm: &HcmConfig) -> Result<Self, GainError> {
+        let controllers = AxisControllers::paper(
+            law(kind),
+            HcmDynamics::from_config(hcm),
+            [
+                TravelAxis::from_config(hcm, 0),
+                TravelAxis::from_config(hcm, 1),
+            ],
+            hcm.drive.voltage_limit,
+            ResistiveTerm::default(),
+        )?;
+        let m = &hcm.motors;
+        let full = [
+            m.slider.adc_full_scale_current,
+            m.slider.adc_full_scale_current,
+            m.slider.adc_full_scale_current,
+            m.slider.adc_full_scale_current,
+            m.wheel.adc_full_scale_current,
+            m.wheel.adc_full_scale_current,
+            m.travel.adc_full_scale_current,
+            m.travel.adc_full_scale_current,
+        ];
+        Ok(Self {
+            controllers,
+            estimator: StateEstimator::new(EstimatorConfig::default()),
+            amplifier_gain: hcm.drive.amplifier_gain,
+            amps_per_count: full.map(|a| a / 32767.0),
+        })
+    }
+}
+
+impl LoopController for PaperController {
+    fn step(&mut self, m: &Measured, r: &Reference, dt: f64) -> [f64; AXES] {
+        let position = Vector::<AXES>::from_column_slice(&m.position);
+        let mut current = Vector::<AXES>::zeros();
+        for axis in 0..AXES {
+            current[axis] = f64::from(m.adc[axis]) * self.amps_per_count[axis];
+        }
+        let measured = self.estimator.update(&position, &current, dt);
+        let desired = DesiredState {
+            q: Vector::<AXES>::from_column_slice(&r.position),
+            qd: Vector::<AXES>::from_column_slice(&r.velocity),
+            qdd: Vector::<AXES>::from_column_slice(&r.acceleration),
+            qddd: Vector::<AXES>::from_column_slice(&r.jerk),
+        };
+        let (motor_volts, _, _) = self.controllers.step(&measured, &desired, dt);
+        motor_volts.map(|u| u / self.amplifier_gain)
+    }
+
+    fn applied(&mut self, dac_volts: &[f64; AXES]) {
+        let motor = dac_volts.map(|v| v * self.amplifier_gain);
+        self.controllers.applied(&motor);
+    }
+
+    fn reset(&mut self) {
+        self.estimator.reset();
+        self.controllers.hcm.reset();
+        for t in &mut self.controllers.travel {
+            t.reset();
+        }
+    }
+}
+
+/// An `hcm-model` trajectory as the cycle's trajectory.
+pub struct ModelTrajectory(pub hcm_model::Trajectory);
+
+impl Trajectory for ModelTrajectory {
+    fn duration(&self) -> f64 {
+        self.0.duration()
+    }
+    fn sample(&self, t: f64) -> Reference {
+        let d = self.0.eval(t);
+        let mut r = Reference::default();
+        for axis in 0..AXES {
+            r.position[axis] = d.q[axis];
+            r.velocity[axis] = d.qd[axis];
+            r.acceleration[axis] = d.qdd[axis];
+            r.jerk[axis] = d.qddd[axis];
+        }
+        r
+    }
+}

@@ -1,0 +1,205 @@
+//! `hcm-gateway run`: the daemon. Loads and checks the configuration, starts
+//! the link supervisor, the real-time loop with the configured controller
+//! and the operator socket; tells systemd READY=1 once the socket listens,
+//! STATUS= on every state change and WATCHDOG=1 while the loop cycles. On
+//! SIGTERM or SIGINT it stops the drives (a controlled stop, then the
+//! amplifiers off; an emergency stop if that does not finish) and exits 0.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use serde_json::Value;
+
+use super::assembly::Gateway;
+use super::cycle::Trajectory;
+use super::paper::{ModelTrajectory, PaperController};
+use crate::config::Config;
+use crate::notify::{self, Notifier, StatusReporter};
+use crate::operator::{Call, CoreHandle, OperatorServer, ServerSettings};
+
+/// `hcm-gateway run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The configuration file.
+    #[arg(long, default_value = "/etc/hcm-gateway/hcm-gateway.toml")]
+    pub config: PathBuf,
+    /// Override `umac.address` (IP:port).
+    #[arg(long)]
+    pub umac: Option<String>,
+    /// Override `operator.socket_path`.
+    #[arg(long)]
+    pub socket: Option<PathBuf>,
+}
+
+/// Why the daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error("mechanism model: {0}")]
+    Model(String),
+    #[error("controller: {0}")]
+    Controller(String),
+    #[error(transparent)]
+    Operator(#[from] crate::operator::OperatorError),
+    #[error("cannot start: {0}")]
+    Start(#[from] std::io::Error),
+}
+
+/// Runs the daemon until SIGTERM/SIGINT.
+pub fn run(args: RunArgs) -> ExitCode {
+    match start_and_serve(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            eprintln!("hcm-gateway run: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn load(args: &RunArgs) -> Result<Config, RunError> {
+    let mut config = Config::load(&args.config)?;
+    if let Some(a) = &args.umac {
+        config.umac.address = a.clone();
+    }
+    if let Some(s) = &args.socket {
+        config.operator.socket_path = s.clone();
+    }
+    config.validate(&args.config)?;
+    Ok(config)
+}
+
+fn start_and_serve(args: RunArgs) -> Result<(), RunError> {
+    let config = load(&args)?;
+    let hcm = hcm_model::HcmConfig::shipped();
+    let mut trajectories: Vec<Box<dyn Trajectory>> = Vec::new();
+    for (name, file) in &config.trajectories {
+        let t = hcm_model::Trajectory::from_file(file, &hcm)
+            .map_err(|e| RunError::Model(format!("trajectory {name}: {e}")))?;
+        trajectories.push(Box::new(ModelTrajectory(t)));
+    }
+    let controller = PaperController::new(config.controller.kind, &hcm)
+        .map_err(|e| RunError::Controller(e.to_string()))?;
+    let gateway = Gateway::start(&config, Box::new(controller), trajectories)?;
+
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let result = runtime.block_on(serve(&config, &gateway));
+    gateway.stop();
+    result
+}
+
+async fn serve(config: &Config, gateway: &Gateway) -> Result<(), RunError> {
+    let server = OperatorServer::bind(
+        ServerSettings::from(&config.operator),
+        gateway.core.clone(),
+        gateway.telemetry.clone(),
+    )?;
+    let notifier = Arc::new(Notifier::from_env());
+    tracing::info!(socket = %server.path().display(), umac = %config.umac.address, "hcm-gateway running");
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server_task = tokio::spawn(server.serve(async {
+        let _ = stop_rx.await;
+    }));
+    notifier.ready("operator socket listening");
+
+    let watchdog = notify::watchdog_interval_from_env().map(|interval| {
+        tokio::spawn(notify::feed_watchdog(
+            notifier.clone(),
+            gateway.shared.clone(),
+            interval,
+        ))
+    });
+    let status = tokio::spawn(report_status(notifier.clone(), gateway.core.clone()));
+
+    wait_for_signal().await;
+    tracing::info!("stopping: bringing the drives to a safe stop");
+    notifier.stopping();
+    safe_stop(&gateway.core).await;
+    status.abort();
+    if let Some(w) = watchdog {
+        w.abort();
+    }
+    let _ = stop_tx.send(());
+    let _ = server_task.await;
+    Ok(())
+}
+
+async fn wait_for_signal() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+    ) {
+        (Ok(mut term), Ok(mut int)) => {
+            tokio::select! {
+                _ = term.recv() => {}
+                _ = int.recv() => {}
+            }
+        }
+        _ => {
+            tracing::warn!("cannot install signal handlers; stopping on Ctrl-C only");
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+async fn state(core: &CoreHandle) -> String {
+    match core.call(Call::Status).await {
+        Ok(s) => s["state"].as_str().unwrap_or("unknown").to_string(),
+        Err(_) => "unknown".into(),
+    }
+}
+
+/// A controlled stop if moving, then amplifiers off; an emergency stop if
+/// the ramp does not end in time.
+async fn safe_stop(core: &CoreHandle) {
+    let _ = core.call(Call::Stop).await;
+    let end = Instant::now() + Duration::from_secs(3);
+    loop {
+        let s = state(core).await;
+        if s != "running" && s != "stopping" {
+            break;
+        }
+        if Instant::now() > end {
+            tracing::error!("the controlled stop did not finish in 3 s; emergency stop");
+            let _ = core.call(Call::EStop).await;
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let _ = core.call(Call::Disable).await;
+}
+
+/// STATUS= whenever the state, the fault or the link changes.
+async fn report_status(notifier: Arc<Notifier>, core: CoreHandle) {
+    let mut reporter = StatusReporter::default();
+    loop {
+        if let Ok(s) = core.call(Call::Status).await {
+            let text = status_line(&s);
+            if reporter.update(&notifier, &text) {
+                tracing::info!("{text}");
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn status_line(s: &Value) -> String {
+    let state = s["state"].as_str().unwrap_or("unknown");
+    let link = if s["link_up"] == Value::Bool(true) {
+        "link up"
+    } else {
+        "link down"
+    };
+    match s["fault"]["reason"].as_str() {
+        Some(reason) => format!("{state}, {link}: {reason}"),
+        None => format!("{state}, {link}"),
+    }
+}
