@@ -271,6 +271,13 @@ pub enum Refusal {
     LimitActive { axis: usize, side: LimitSide },
     /// This axis's amplifier reports a fault.
     AmplifierFaultActive { axis: usize },
+    /// The trajectory starts farther from this axis's position than its
+    /// following-error limit (running it would fault at once).
+    TrajectoryStartAway {
+        axis: usize,
+        distance: f64,
+        limit: f64,
+    },
 }
 
 impl fmt::Display for Refusal {
@@ -294,6 +301,15 @@ impl fmt::Display for Refusal {
             Self::AmplifierFaultActive { axis } => write!(
                 f,
                 "axis {}: amplifier still reports a fault; clear it at the drive first",
+                axis + 1
+            ),
+            Self::TrajectoryStartAway {
+                axis,
+                distance,
+                limit,
+            } => write!(
+                f,
+                "the trajectory starts {distance:.6} from axis {}'s position, beyond its following-error limit {limit}; bring the axis to the start first",
                 axis + 1
             ),
         }

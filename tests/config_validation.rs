@@ -138,7 +138,8 @@ fn exchange_deadline_must_fit_in_the_period() {
 fn missing_trajectory_file_is_an_error_and_relative_paths_resolve() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("gw.toml");
-    let text = shipped_text().replace("# dip = \"trajectories/dip.toml\"", "dip = \"dip.toml\"");
+    let text = shipped_text().replace("dip = \"trajectory-dip.toml\"", "dip = \"dip.toml\"");
+    assert!(text.contains("dip = \"dip.toml\""));
     std::fs::write(&file, &text).unwrap();
     let e = Config::load(&file).unwrap_err().to_string();
     assert!(e.contains("key `trajectories.dip`: file"), "{e}");

@@ -50,7 +50,8 @@ fn the_daemon_notifies_systemd_and_stops_cleanly_on_sigterm() {
         )
         .replace("rate_hz = 1000", "rate_hz = 500")
         .replace("exchange_deadline_us = 600", "exchange_deadline_us = 1500")
-        .replace("mlockall = true", "mlockall = false");
+        .replace("mlockall = true", "mlockall = false")
+        .replace("dip = \"trajectory-dip.toml\"", "");
     let config = dir.path().join("gw.toml");
     std::fs::write(&config, text).unwrap();
 

@@ -111,14 +111,24 @@ async fn operator_drives_the_machine_through_the_gateway() {
     config.rt.mlockall = false;
     config.umac.exchange_deadline_us = 1500;
     config.operator.socket_path = dir.path().join("gw.sock");
+    config.trajectories.clear();
     config
         .trajectories
         .insert("move".into(), dir.path().join("move"));
+    config
+        .trajectories
+        .insert("far".into(), dir.path().join("far"));
+    let mut far = [0.0; AXES];
+    far[TRAVEL] = 0.5;
 
+    // In the order of the configuration's (sorted) names: far, move.
     let gateway = Gateway::start(
         &config,
         Box::new(Pd { last: None }),
-        vec![Box::new(Move { start: [0.0; AXES] })],
+        vec![
+            Box::new(Move { start: far }),
+            Box::new(Move { start: [0.0; AXES] }),
+        ],
     )
     .unwrap();
     let server = OperatorServer::bind(
@@ -137,6 +147,10 @@ async fn operator_drives_the_machine_through_the_gateway() {
     })
     .await;
     assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
+    let (code, msg) = c.err("run", json!({ "trajectory": "far" })).await;
+    assert_eq!(code, -32000);
+    assert!(msg.contains("starts 0.5"), "{msg}");
+    assert!(msg.contains("axis 7"), "{msg}");
     assert_eq!(
         c.ok("run", json!({ "trajectory": "move" })).await["state"],
         "running"

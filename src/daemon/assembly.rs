@@ -40,12 +40,23 @@ pub fn frame_of(sample: &Sample) -> TelemetryFrame {
 
 impl Gateway {
     /// Starts the supervisor, the loop thread (with the configured core,
-    /// priority and memory locking) and the operator core.
+    /// priority and memory locking) and the operator core. `trajectories`
+    /// are in the order of the configuration's (sorted) names.
     pub fn start(
         config: &Config,
         controller: Box<dyn LoopController>,
         trajectories: Vec<Box<dyn Trajectory>>,
     ) -> std::io::Result<Self> {
+        if trajectories.len() != config.trajectories.len() {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "{} trajectories given for the {} configured",
+                    trajectories.len(),
+                    config.trajectories.len()
+                ),
+            ));
+        }
         let (supervisor, port) = LinkSupervisor::spawn(config.umac.clone(), config.axes.clone())?;
         let (ack_tx, ack_rx) = rtrb::RingBuffer::new(64);
         let cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx);

@@ -220,6 +220,20 @@ impl GatewayCycle {
         self.unwrap.reset();
     }
 
+    /// The first axis whose position is farther from `start` than its
+    /// following-error limit.
+    fn start_away(&self, start: &Reference) -> Option<Refusal> {
+        (0..AXES).find_map(|axis| {
+            let distance = (start.position[axis] - self.measured.position[axis]).abs();
+            let limit = self.safety.params().axes[axis].following_error_limit;
+            (distance > limit).then_some(Refusal::TrajectoryStartAway {
+                axis,
+                distance,
+                limit,
+            })
+        })
+    }
+
     fn event(&mut self, event: Event, now: Duration) -> Result<State, Refusal> {
         let before = self.safety.state();
         let result = self.safety.handle(event, now);
@@ -245,10 +259,16 @@ impl Cycle for GatewayCycle {
         let (id, result) = match command {
             LoopCommand::Event { id, event } => (id, self.event(event, ctx.now)),
             LoopCommand::Run { id, trajectory } => {
-                let result = if trajectory < self.trajectories.len() {
-                    self.event(Event::Run, ctx.now)
-                } else {
-                    Err(Refusal::NotEnabled)
+                let result = match self.trajectories.get(trajectory) {
+                    Some(t) if self.safety.state() == State::Enabled => {
+                        match self.start_away(&t.sample(0.0)) {
+                            Some(refusal) => Err(refusal),
+                            None => self.event(Event::Run, ctx.now),
+                        }
+                    }
+                    // Not enabled: the state machine says why.
+                    Some(_) => self.event(Event::Run, ctx.now),
+                    None => Err(Refusal::NotEnabled),
                 };
                 if result.is_ok() {
                     self.running = Some(trajectory);
