@@ -107,11 +107,12 @@ impl Core for LoopCore {
                     "position": s.position,
                 }))
             }
-            Call::Enable => self.event(Event::Enable),
-            Call::Disable => self.event(Event::Disable),
-            Call::Stop => self.event(Event::Stop),
-            Call::EStop => self.event(Event::EStop),
-            Call::Reset => self.event(Event::Reset),
+            Call::Enable | Call::Disable | Call::Stop | Call::EStop | Call::Reset => {
+                match call.safety_event() {
+                    Some(event) => self.event(event),
+                    None => Err(CallError::Unavailable),
+                }
+            }
             Call::Run { trajectory } => {
                 let Some(index) = self.trajectories.iter().position(|t| *t == trajectory) else {
                     return Err(CallError::UnknownTrajectory {

@@ -37,6 +37,21 @@ pub enum Call {
     },
 }
 
+impl Call {
+    /// The safety-machine event this call is, for the calls that are one.
+    pub fn safety_event(&self) -> Option<crate::safety::Event> {
+        use crate::safety::Event;
+        match self {
+            Self::Enable => Some(Event::Enable),
+            Self::Disable => Some(Event::Disable),
+            Self::Stop => Some(Event::Stop),
+            Self::EStop => Some(Event::EStop),
+            Self::Reset => Some(Event::Reset),
+            _ => None,
+        }
+    }
+}
+
 /// Why the core did not carry out a call.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CallError {

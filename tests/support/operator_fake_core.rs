@@ -64,11 +64,12 @@ impl Core for FakeCore {
                 "controller": self.controller.kind.name(),
                 "trajectory": self.trajectory,
             })),
-            Call::Enable => self.event(Event::Enable),
-            Call::Disable => self.event(Event::Disable),
-            Call::Stop => self.event(Event::Stop),
-            Call::EStop => self.event(Event::EStop),
-            Call::Reset => self.event(Event::Reset),
+            Call::Enable | Call::Disable | Call::Stop | Call::EStop | Call::Reset => {
+                match call.safety_event() {
+                    Some(event) => self.event(event),
+                    None => Err(CallError::Unavailable),
+                }
+            }
             Call::Run { trajectory } => {
                 if !self.trajectories.contains(&trajectory) {
                     return Err(CallError::UnknownTrajectory {
