@@ -109,7 +109,10 @@ async fn operator_drives_the_machine_through_the_gateway() {
     config.umac.reconnect_backoff_max_ms = 50;
     config.rt.rate_hz = 500;
     config.rt.mlockall = false;
-    config.umac.exchange_deadline_us = 1500;
+    // A 2-core machine shared with compiling jobs misses a few deadlines in
+    // a row now and then; the test is about the plumbing, not that margin.
+    config.umac.exchange_deadline_us = 1800;
+    config.umac.missed_cycle_limit = 10;
     config.operator.socket_path = dir.path().join("gw.sock");
     config.trajectories.clear();
     config
@@ -146,7 +149,15 @@ async fn operator_drives_the_machine_through_the_gateway() {
         s["state"] == "idle" && s["link_up"] == true
     })
     .await;
+    // Raw commands go to the UMAC in the cycle's slot while idle.
+    let r = c.ok("pmac.command", json!({ "command": "I10" })).await;
+    assert_eq!(r["reply"], "3713992", "{r}");
+    let (code, msg) = c.err("pmac.command", json!({ "command": "FOO" })).await;
+    assert_eq!(code, -32003);
+    assert!(msg.contains("ERR003"), "{msg}");
     assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
+    let (code, _) = c.err("pmac.command", json!({ "command": "I10" })).await;
+    assert_eq!(code, -32000, "raw commands only while idle");
     let (code, msg) = c.err("run", json!({ "trajectory": "far" })).await;
     assert_eq!(code, -32000);
     assert!(msg.contains("starts 0.5"), "{msg}");

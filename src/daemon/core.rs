@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use super::cycle::{Ack, LoopCommand, LoopState};
+use super::cycle::{Ack, LoopCommand, LoopState, RAW_COMMAND};
 use crate::config::{Config, ControllerConfig};
 use crate::operator::{Call, CallError, Core};
 use crate::rt::LoopSnapshot;
@@ -59,6 +59,14 @@ impl LoopCore {
     /// Sends a command and waits for its answer, and for the snapshot of
     /// the cycle that carried it out (so a `status` after the reply sees it).
     fn send(&mut self, make: impl FnOnce(u64) -> LoopCommand) -> Result<Value, CallError> {
+        let ack = self.send_ack(make)?;
+        match ack.result {
+            Ok(state) => Ok(json!({ "state": state.name() })),
+            Err(r) => Err(CallError::refused(ack.before, &r)),
+        }
+    }
+
+    fn send_ack(&mut self, make: impl FnOnce(u64) -> LoopCommand) -> Result<Ack, CallError> {
         let id = self.next_id;
         self.next_id += 1;
         self.commands
@@ -71,10 +79,7 @@ impl LoopCore {
                     while self.latest().cycle < ack.cycle && Instant::now() < end {
                         std::thread::sleep(Duration::from_micros(200));
                     }
-                    return match ack.result {
-                        Ok(state) => Ok(json!({ "state": state.name() })),
-                        Err(r) => Err(CallError::refused(ack.before, &r)),
-                    };
+                    return Ok(ack);
                 }
             }
             if Instant::now() > end {
@@ -135,7 +140,9 @@ impl Core for LoopCore {
             }
             Call::GainsGet { controller } => {
                 let kind = controller.unwrap_or(self.controller.kind);
-                Ok(json!({ "controller": kind.name(), "gains": self.controller.gains(kind).to_json() }))
+                Ok(
+                    json!({ "controller": kind.name(), "gains": self.controller.gains(kind).to_json() }),
+                )
             }
             Call::GainsSet { gains } => {
                 if matches!(self.state(), State::Running | State::Stopping) {
@@ -145,9 +152,22 @@ impl Core for LoopCore {
                 Ok(json!({ "controller": gains.kind().name(), "gains": gains.to_json() }))
             }
             Call::Stats => Ok(serde_json::to_value(self.latest().timing).unwrap_or(Value::Null)),
-            Call::PmacCommand { .. } => Err(CallError::Link(
-                "raw commands are not passed to the UMAC by this build: the passthrough in the cycle's slack is not wired yet".into(),
-            )),
+            Call::PmacCommand { command } => {
+                let mut bytes = [0u8; RAW_COMMAND];
+                let len = command.len().min(RAW_COMMAND);
+                bytes[..len].copy_from_slice(&command.as_bytes()[..len]);
+                let ack = self.send_ack(|id| LoopCommand::Pmac { id, len, bytes })?;
+                if let Err(r) = ack.result {
+                    return Err(CallError::refused(ack.before, &r));
+                }
+                match ack.pmac {
+                    Some(reply) if reply.ok => Ok(json!({ "reply": reply.text() })),
+                    Some(reply) => Err(CallError::Link(format!("{command:?}: {}", reply.text()))),
+                    None => Err(CallError::Link(format!(
+                        "{command:?}: no reply; the link was dropped and is being re-established"
+                    ))),
+                }
+            }
         }
     }
 }

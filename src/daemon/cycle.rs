@@ -8,7 +8,10 @@
 use std::time::{Duration, Instant};
 
 use crate::config::{Config, AXES};
-use crate::link::{dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback};
+use crate::link::{
+    dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback, RawProgress,
+    RawReply,
+};
 use crate::rt::{Cycle, CycleContext};
 use crate::safety::{
     Action, Event, FaultCause, Feedback, Outputs, Refusal, Safety, SafetyParams, State, Verdict,
@@ -61,7 +64,16 @@ pub trait LoopController: Send {
     fn reset(&mut self);
 }
 
+/// Longest raw command line passed to the UMAC.
+pub const RAW_COMMAND: usize = 256;
+
+/// Cycles a raw command may wait for its reply before the link is dropped.
+const RAW_TIMEOUT_CYCLES: u32 = 1000;
+
 /// A command from the operator side.
+// Held by value in a preallocated SPSC ring: boxing the raw line would
+// allocate (and free on the real-time thread) per command.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LoopCommand {
     Event {
@@ -72,6 +84,12 @@ pub enum LoopCommand {
     Run {
         id: u64,
         trajectory: usize,
+    },
+    /// Send one raw command line to the UMAC (only while idle).
+    Pmac {
+        id: u64,
+        len: usize,
+        bytes: [u8; RAW_COMMAND],
     },
 }
 
@@ -84,6 +102,8 @@ pub struct Ack {
     /// The state before the command.
     pub before: State,
     pub result: Result<State, Refusal>,
+    /// The UMAC's answer to a raw command (`None`: the link failed).
+    pub pmac: Option<RawReply>,
 }
 
 /// What the loop publishes each cycle.
@@ -164,6 +184,8 @@ pub struct GatewayCycle {
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
+    /// A raw command waiting for its reply: (ack id, cycles waited, line).
+    pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
 }
 
 impl GatewayCycle {
@@ -203,7 +225,52 @@ impl GatewayCycle {
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
+            pending_raw: None,
         }
+    }
+
+    fn ack(&mut self, ack: Ack) {
+        let _ = self.acks.push(ack);
+    }
+
+    /// Runs the pending raw command in this cycle's exchange slot; returns
+    /// whether one was pending.
+    fn raw_step(&mut self, ctx: &CycleContext) -> bool {
+        let Some((id, waited, len, bytes)) = self.pending_raw else {
+            return false;
+        };
+        let Some(link) = self.link.as_mut() else {
+            return false;
+        };
+        let state = self.safety.state();
+        let deadline = Instant::now() + self.exchange_deadline;
+        match link.raw(&bytes[..len], deadline) {
+            Ok(RawProgress::Done(reply)) => {
+                self.pending_raw = None;
+                self.ack(Ack {
+                    id,
+                    cycle: ctx.cycle,
+                    before: state,
+                    result: Ok(state),
+                    pmac: Some(reply),
+                });
+            }
+            Ok(RawProgress::Pending) if waited < RAW_TIMEOUT_CYCLES => {
+                self.pending_raw = Some((id, waited + 1, len, bytes));
+            }
+            Ok(RawProgress::Pending) | Err(_) => {
+                self.pending_raw = None;
+                self.lose_link(ctx.now);
+                self.ack(Ack {
+                    id,
+                    cycle: ctx.cycle,
+                    before: state,
+                    result: Ok(self.safety.state()),
+                    pmac: None,
+                });
+            }
+        }
+        true
     }
 
     pub fn safety(&self) -> &Safety {
@@ -256,6 +323,24 @@ impl Cycle for GatewayCycle {
 
     fn command(&mut self, command: LoopCommand, ctx: &CycleContext) {
         let before = self.safety.state();
+        if let LoopCommand::Pmac { id, len, bytes } = command {
+            match self.safety.may_passthrough() {
+                Ok(()) if self.link.is_some() && self.pending_raw.is_none() => {
+                    self.pending_raw = Some((id, 0, len.min(RAW_COMMAND), bytes));
+                }
+                refused => {
+                    let refusal = refused.err().unwrap_or(Refusal::NotConnected);
+                    self.ack(Ack {
+                        id,
+                        cycle: ctx.cycle,
+                        before,
+                        result: Err(refusal),
+                        pmac: None,
+                    });
+                }
+            }
+            return;
+        }
         let (id, result) = match command {
             LoopCommand::Event { id, event } => (id, self.event(event, ctx.now)),
             LoopCommand::Run { id, trajectory } => {
@@ -276,12 +361,14 @@ impl Cycle for GatewayCycle {
                 }
                 (id, result)
             }
+            LoopCommand::Pmac { .. } => return,
         };
-        let _ = self.acks.push(Ack {
+        self.ack(Ack {
             id,
             cycle: ctx.cycle,
             before,
             result,
+            pmac: None,
         });
     }
 
@@ -295,6 +382,11 @@ impl Cycle for GatewayCycle {
                 self.feedback.missed_cycles = 0;
                 return;
             }
+        }
+        // A raw command takes this cycle's slot (only while idle: the
+        // outputs are zero and the feedback is not needed for control).
+        if self.raw_step(ctx) {
+            return;
         }
         let Some(link) = self.link.as_mut() else {
             return;

@@ -81,6 +81,53 @@ pub fn dac_from_volts(volts: f64) -> i16 {
     (volts / 10.0 * 32767.0).round().clamp(-32767.0, 32767.0) as i16
 }
 
+/// A raw command's reply, in a fixed buffer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RawReply {
+    /// False when the controller answered ERRnnn (the text says which).
+    pub ok: bool,
+    len: usize,
+    text: [u8; RAW_REPLY],
+}
+
+/// Longest raw reply kept (longer replies are cut).
+pub const RAW_REPLY: usize = 1024;
+
+impl RawReply {
+    fn new() -> Self {
+        Self {
+            ok: true,
+            len: 0,
+            text: [0; RAW_REPLY],
+        }
+    }
+    fn push(&mut self, bytes: &[u8]) {
+        let n = bytes.len().min(RAW_REPLY - self.len);
+        self.text[self.len..self.len + n].copy_from_slice(&bytes[..n]);
+        self.len += n;
+    }
+    /// The reply lines joined with newlines (lossy UTF-8).
+    pub fn text(&self) -> String {
+        String::from_utf8_lossy(&self.text[..self.len]).into_owned()
+    }
+}
+
+impl std::fmt::Write for RawReply {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        self.push(s.as_bytes());
+        Ok(())
+    }
+}
+
+/// Where a raw command stands.
+// Returned by value on the real-time thread: boxing would allocate.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RawProgress {
+    Pending,
+    Done(RawReply),
+}
+
 /// The cyclic exchange on a set-up session.
 #[derive(Debug)]
 pub struct AsciiCycle {
@@ -89,6 +136,8 @@ pub struct AsciiCycle {
     line: Vec<u8>,
     values: [Number; QUERIES],
     missed: u32,
+    /// A raw command (not the cyclic request) is in flight.
+    raw_in_flight: bool,
 }
 
 impl AsciiCycle {
@@ -99,6 +148,48 @@ impl AsciiCycle {
             line: Vec::with_capacity(CYCLE_LINE),
             values: [Number::Int(0); QUERIES],
             missed: 0,
+            raw_in_flight: false,
+        }
+    }
+
+    /// Sends (or keeps waiting for) a raw command line, in a cycle of its
+    /// own: no cyclic request is sent until its reply is in. Allocation-free.
+    pub fn raw(&mut self, command: &[u8], deadline: Instant) -> Result<RawProgress, LinkError> {
+        if self.conn.in_flight() && !self.raw_in_flight {
+            // A late cyclic reply is still due: take it first (and drop
+            // it), so it is never read as this command's answer.
+            match self.conn.wait(deadline)? {
+                Progress::Pending => return Ok(RawProgress::Pending),
+                Progress::Complete(_) => self.missed = 0,
+            }
+        }
+        if !self.conn.in_flight() {
+            let request =
+                Request::get_response(command).map_err(|e| LinkError::Protocol(e.to_string()))?;
+            self.conn.begin(&request)?;
+            self.raw_in_flight = true;
+        }
+        match self.conn.wait(deadline)? {
+            Progress::Pending => Ok(RawProgress::Pending),
+            Progress::Complete(done) => {
+                self.raw_in_flight = false;
+                let text = done
+                    .text(self.conn.reply())
+                    .ok_or_else(|| LinkError::Protocol("raw reply is not text".into()))?;
+                let mut reply = RawReply::new();
+                if let Some(error) = text.error() {
+                    reply.ok = false;
+                    let _ = std::fmt::Write::write_fmt(&mut reply, format_args!("{error}"));
+                } else {
+                    for (i, line) in text.lines().enumerate() {
+                        if i > 0 {
+                            reply.push(b"\n");
+                        }
+                        reply.push(line);
+                    }
+                }
+                Ok(RawProgress::Done(reply))
+            }
         }
     }
 
@@ -109,6 +200,11 @@ impl AsciiCycle {
         outputs: &LinkOutputs,
         deadline: Instant,
     ) -> Result<CycleOutcome, LinkError> {
+        if self.raw_in_flight {
+            return Err(LinkError::Busy {
+                in_flight: "a raw command".into(),
+            });
+        }
         if !self.conn.in_flight() {
             let mut line = CommandLine::new(&mut self.line, CYCLE_LINE);
             let batch = |e: pmac_protocol::ascii::BatchError| LinkError::Protocol(e.to_string());

@@ -14,7 +14,9 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 pub use conn::{Connection, Progress};
-pub use cyclic::{dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, RawFeedback};
+pub use cyclic::{
+    dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, RawFeedback, RawProgress, RawReply,
+};
 pub use mvars::AxisVars;
 pub use setup::{establish, Identity, Session};
 pub use supervisor::{Backoff, LinkPort, LinkStats, LinkSupervisor};
