@@ -132,6 +132,7 @@ async fn operator_drives_the_machine_through_the_gateway() {
             Box::new(Move { start: far }),
             Box::new(Move { start: [0.0; AXES] }),
         ],
+        Box::new(|_| Ok(Box::new(Pd { last: None }) as Box<dyn LoopController>)),
     )
     .unwrap();
     let server = OperatorServer::bind(
@@ -155,7 +156,15 @@ async fn operator_drives_the_machine_through_the_gateway() {
     let (code, msg) = c.err("pmac.command", json!({ "command": "FOO" })).await;
     assert_eq!(code, -32003);
     assert!(msg.contains("ERR003"), "{msg}");
+    // The law can be switched while idle (the loop takes a new controller).
+    let r = c.ok("controller.set", json!({ "controller": "bc" })).await;
+    assert_eq!(r["controller"], "bc");
+    assert_eq!(c.ok("status", json!({})).await["controller"], "bc");
     assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
+    let (code, _) = c
+        .err("controller.set", json!({ "controller": "absmc" }))
+        .await;
+    assert_eq!(code, -32000, "not while the amplifiers are on");
     let (code, _) = c.err("pmac.command", json!({ "command": "I10" })).await;
     assert_eq!(code, -32000, "raw commands only while idle");
     let (code, msg) = c.err("run", json!({ "trajectory": "far" })).await;

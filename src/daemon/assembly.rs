@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use tokio::sync::watch;
 
-use super::core::LoopCore;
-use super::cycle::{GatewayCycle, LoopController, LoopState, Sample, Trajectory};
+use super::core::{ControllerFactory, LoopCore};
+use super::cycle::{ControllerSwap, GatewayCycle, LoopController, LoopState, Sample, Trajectory};
 use crate::config::Config;
 use crate::link::LinkSupervisor;
 use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
@@ -41,11 +41,13 @@ pub fn frame_of(sample: &Sample) -> TelemetryFrame {
 impl Gateway {
     /// Starts the supervisor, the loop thread (with the configured core,
     /// priority and memory locking) and the operator core. `trajectories`
-    /// are in the order of the configuration's (sorted) names.
+    /// are in the order of the configuration's (sorted) names; `factory`
+    /// builds the controller again when an operator changes law or gains.
     pub fn start(
         config: &Config,
         controller: Box<dyn LoopController>,
         trajectories: Vec<Box<dyn Trajectory>>,
+        factory: ControllerFactory,
     ) -> std::io::Result<Self> {
         if trajectories.len() != config.trajectories.len() {
             return Err(std::io::Error::new(
@@ -59,7 +61,13 @@ impl Gateway {
         }
         let (supervisor, port) = LinkSupervisor::spawn(config.umac.clone(), config.axes.clone())?;
         let (ack_tx, ack_rx) = rtrb::RingBuffer::new(64);
-        let cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx);
+        let (swap_tx, swap_rx) = rtrb::RingBuffer::new(1);
+        let (retired_tx, retired_rx) = rtrb::RingBuffer::new(2);
+        let swap = ControllerSwap {
+            swaps: swap_rx,
+            retired: retired_tx,
+        };
+        let cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx, swap);
         let (runner, ends) = LoopRunner::new(
             LoopConfig::new(config.period()),
             cycle,
@@ -73,7 +81,9 @@ impl Gateway {
         };
         let loop_thread = runner.spawn("hcm-rt", settings)?;
         let shared = ends.shared.clone();
-        let core = spawn_core(LoopCore::new(config, ends.commands, ack_rx, ends.snapshot))?;
+        let mut core = LoopCore::new(config, ends.commands, ack_rx, ends.snapshot);
+        core.set_controller_factory(factory, swap_tx, retired_rx);
+        let core = spawn_core(core)?;
 
         let (tx, rx) = watch::channel(TelemetryFrame::default());
         let pump_stop = Arc::new(AtomicBool::new(false));

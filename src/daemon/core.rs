@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use super::cycle::{Ack, LoopCommand, LoopState, RAW_COMMAND};
+use super::cycle::{Ack, LoopCommand, LoopController, LoopState, RAW_COMMAND};
 use crate::config::{Config, ControllerConfig};
 use crate::operator::{Call, CallError, Core};
 use crate::rt::LoopSnapshot;
@@ -15,6 +15,18 @@ use crate::safety::{Event, Refusal, State};
 
 /// How long a command may wait for the loop's answer.
 const ACK_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Builds a controller for a controller configuration (law and gains),
+/// off the real-time thread.
+pub type ControllerFactory =
+    Box<dyn Fn(&ControllerConfig) -> Result<Box<dyn LoopController>, String> + Send>;
+
+/// The factory and the rings that hand its controllers to the loop.
+struct Swapper {
+    factory: ControllerFactory,
+    swaps: rtrb::Producer<Box<dyn LoopController>>,
+    retired: rtrb::Consumer<Box<dyn LoopController>>,
+}
 
 /// The operator-facing core of a running loop.
 pub struct LoopCore {
@@ -24,6 +36,7 @@ pub struct LoopCore {
     trajectories: Vec<String>,
     controller: ControllerConfig,
     next_id: u64,
+    swapper: Option<Swapper>,
 }
 
 impl LoopCore {
@@ -40,6 +53,44 @@ impl LoopCore {
             trajectories: config.trajectory_names().map(String::from).collect(),
             controller: config.controller.clone(),
             next_id: 1,
+            swapper: None,
+        }
+    }
+
+    /// Lets `controller.set` and `gains.set` rebuild the loop's controller.
+    pub fn set_controller_factory(
+        &mut self,
+        factory: ControllerFactory,
+        swaps: rtrb::Producer<Box<dyn LoopController>>,
+        retired: rtrb::Consumer<Box<dyn LoopController>>,
+    ) {
+        self.swapper = Some(Swapper {
+            factory,
+            swaps,
+            retired,
+        });
+    }
+
+    /// Builds the controller for `next` and hands it to the loop; on
+    /// success `next` becomes the active configuration.
+    fn apply(&mut self, next: ControllerConfig, gains_only: bool) -> Result<(), CallError> {
+        let Some(s) = self.swapper.as_mut() else {
+            self.controller = next;
+            return Ok(());
+        };
+        while s.retired.pop().is_ok() {}
+        let built = (s.factory)(&next).map_err(CallError::InvalidParams)?;
+        s.swaps.push(built).map_err(|_| CallError::Unavailable)?;
+        let ack = self.send_ack(|id| LoopCommand::SwapController { id, gains_only })?;
+        if let Some(s) = self.swapper.as_mut() {
+            while s.retired.pop().is_ok() {}
+        }
+        match ack.result {
+            Ok(_) => {
+                self.controller = next;
+                Ok(())
+            }
+            Err(r) => Err(CallError::refused(ack.before, &r)),
         }
     }
 
@@ -135,7 +186,9 @@ impl Core for LoopCore {
                     State::Disconnected | State::Idle => {}
                     _ => return Err(self.refused(Refusal::InMotion)),
                 }
-                self.controller.kind = controller;
+                let mut next = self.controller.clone();
+                next.kind = controller;
+                self.apply(next, false)?;
                 Ok(json!({ "controller": controller.name() }))
             }
             Call::GainsGet { controller } => {
@@ -148,7 +201,14 @@ impl Core for LoopCore {
                 if matches!(self.state(), State::Running | State::Stopping) {
                     return Err(self.refused(Refusal::InMotion));
                 }
-                self.controller.set_gains(*gains);
+                let mut next = self.controller.clone();
+                next.set_gains(*gains);
+                if gains.kind() == self.controller.kind {
+                    self.apply(next, true)?;
+                } else {
+                    // Another law's gains: used when that law is selected.
+                    self.controller = next;
+                }
                 Ok(json!({ "controller": gains.kind().name(), "gains": gains.to_json() }))
             }
             Call::Stats => Ok(serde_json::to_value(self.latest().timing).unwrap_or(Value::Null)),

@@ -91,6 +91,12 @@ pub enum LoopCommand {
         len: usize,
         bytes: [u8; RAW_COMMAND],
     },
+    /// Take the controller waiting in the swap ring: a different law
+    /// (only while outputs are zero) or new gains (not while moving).
+    SwapController {
+        id: u64,
+        gains_only: bool,
+    },
 }
 
 /// The loop's answer to a command.
@@ -186,6 +192,16 @@ pub struct GatewayCycle {
     link_losses: u64,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
     pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
+    /// Controllers built off the real-time thread, and the ring that takes
+    /// the replaced ones back to be dropped there.
+    swaps: rtrb::Consumer<Box<dyn LoopController>>,
+    retired: rtrb::Producer<Box<dyn LoopController>>,
+}
+
+/// The rings through which a running loop's controller is replaced.
+pub struct ControllerSwap {
+    pub swaps: rtrb::Consumer<Box<dyn LoopController>>,
+    pub retired: rtrb::Producer<Box<dyn LoopController>>,
 }
 
 impl GatewayCycle {
@@ -196,6 +212,7 @@ impl GatewayCycle {
         controller: Box<dyn LoopController>,
         trajectories: Vec<Box<dyn Trajectory>>,
         acks: rtrb::Producer<Ack>,
+        swap: ControllerSwap,
     ) -> Self {
         let mut counts_per_unit = [1.0; AXES];
         for (c, axis) in counts_per_unit.iter_mut().zip(&config.axes) {
@@ -226,6 +243,31 @@ impl GatewayCycle {
             verdict: None,
             link_losses: 0,
             pending_raw: None,
+            swaps: swap.swaps,
+            retired: swap.retired,
+        }
+    }
+
+    fn swap_controller(&mut self, gains_only: bool) -> Result<State, Refusal> {
+        let guard = if gains_only {
+            self.safety.may_change_gains()
+        } else {
+            self.safety.may_change_controller()
+        };
+        let Ok(mut next) = self.swaps.pop() else {
+            return Err(Refusal::NotConnected);
+        };
+        match guard {
+            Ok(()) => {
+                next.reset();
+                std::mem::swap(&mut self.controller, &mut next);
+                let _ = self.retired.push(next);
+                Ok(self.safety.state())
+            }
+            Err(r) => {
+                let _ = self.retired.push(next);
+                Err(r)
+            }
         }
     }
 
@@ -360,6 +402,9 @@ impl Cycle for GatewayCycle {
                     self.trajectory_time = 0.0;
                 }
                 (id, result)
+            }
+            LoopCommand::SwapController { id, gains_only } => {
+                (id, self.swap_controller(gains_only))
             }
             LoopCommand::Pmac { .. } => return,
         };

@@ -8,9 +8,9 @@ pub mod cycle;
 pub mod paper;
 pub mod run;
 
-pub use self::core::LoopCore;
+pub use self::core::{ControllerFactory, LoopCore};
 pub use assembly::{frame_of, Gateway};
 pub use cycle::{
-    Ack, EncoderUnwrap, GatewayCycle, LoopCommand, LoopController, LoopState, Measured, Reference,
-    Sample, Trajectory,
+    Ack, ControllerSwap, EncoderUnwrap, GatewayCycle, LoopCommand, LoopController, LoopState,
+    Measured, Reference, Sample, Trajectory,
 };

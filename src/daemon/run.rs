@@ -14,7 +14,8 @@ use clap::Args;
 use serde_json::Value;
 
 use super::assembly::Gateway;
-use super::cycle::Trajectory;
+use super::core::ControllerFactory;
+use super::cycle::{LoopController, Trajectory};
 use super::paper::{ModelTrajectory, PaperController};
 use crate::config::Config;
 use crate::notify::{self, Notifier, StatusReporter};
@@ -82,9 +83,14 @@ fn start_and_serve(args: RunArgs) -> Result<(), RunError> {
             .map_err(|e| RunError::Model(format!("trajectory {name}: {e}")))?;
         trajectories.push(Box::new(ModelTrajectory(t)));
     }
-    let controller = PaperController::new(config.controller.kind, &hcm)
+    let controller = PaperController::new(&config.controller, &hcm)
         .map_err(|e| RunError::Controller(e.to_string()))?;
-    let gateway = Gateway::start(&config, Box::new(controller), trajectories)?;
+    let factory: ControllerFactory = Box::new(move |gains| {
+        PaperController::new(gains, &hcm)
+            .map(|c| Box::new(c) as Box<dyn LoopController>)
+            .map_err(|e| e.to_string())
+    });
+    let gateway = Gateway::start(&config, Box::new(controller), trajectories, factory)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
