@@ -1,0 +1,124 @@
+//! A whole gateway cycle allocates nothing: the UMAC exchange against
+//! sim-umac, the encoder unwrap, the paper's ABSMC+NDO with its estimator,
+//! the safety check, the snapshot and telemetry, counted with a global
+//! allocator while the machine is enabled and holding.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use hcm_gateway::config::Config;
+use hcm_gateway::daemon::cycle::{ControllerSwap, GatewayCycle, LoopCommand, LoopState};
+use hcm_gateway::daemon::paper::PaperController;
+use hcm_gateway::link::LinkSupervisor;
+use hcm_gateway::rt::{LoopConfig, LoopRunner, MonotonicPacer};
+use hcm_gateway::safety::{Event, State};
+use sim_umac::{SimConfig, TimingMode};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+// SAFETY: forwards to the system allocator; only counts on an armed thread.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ARMED.with(|a| a.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        if ARMED.with(|a| a.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
+    let mut sim_config = SimConfig::shipped();
+    sim_config.file.server.listen = "127.0.0.1:0".parse().unwrap();
+    sim_config.file.timing.mode = TimingMode::Realtime;
+    let sim = sim_umac::spawn(sim_config).unwrap();
+
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml");
+    let mut config = Config::load(&path).unwrap();
+    config.umac.address = sim.local_addr().to_string();
+    config.umac.exchange_deadline_us = 1800;
+    config.umac.missed_cycle_limit = 50;
+    config.rt.rate_hz = 500;
+    config.trajectories.clear();
+
+    let hcm = hcm_model::HcmConfig::shipped();
+    let controller = PaperController::new(&config.controller, &hcm).unwrap();
+    let (supervisor, port) =
+        LinkSupervisor::spawn(config.umac.clone(), config.axes.clone()).unwrap();
+    let (ack_tx, mut acks) = rtrb::RingBuffer::new(16);
+    let (_swap_tx, swap_rx) = rtrb::RingBuffer::new(1);
+    let (retired_tx, _retired_rx) = rtrb::RingBuffer::new(1);
+    let cycle = GatewayCycle::new(
+        &config,
+        port,
+        Box::new(controller),
+        Vec::new(),
+        ack_tx,
+        ControllerSwap {
+            swaps: swap_rx,
+            retired: retired_tx,
+        },
+    );
+    let (mut runner, mut ends) = LoopRunner::new(
+        LoopConfig::new(config.period()),
+        cycle,
+        MonotonicPacer::new(),
+        LoopState::default(),
+    );
+
+    // Until the supervisor hands the link over.
+    let end = Instant::now() + Duration::from_secs(5);
+    while runner.cycle().safety().state() != State::Idle {
+        runner.step();
+        assert!(Instant::now() < end, "no link");
+    }
+    ends.commands
+        .push(LoopCommand::Event {
+            id: 1,
+            event: Event::Enable,
+        })
+        .unwrap();
+    for _ in 0..50 {
+        runner.step();
+    }
+    let ack = acks.pop().unwrap();
+    assert_eq!(ack.result, Ok(State::Enabled));
+
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    ARMED.with(|a| a.set(true));
+    for _ in 0..300 {
+        runner.step();
+    }
+    ARMED.with(|a| a.set(false));
+    let n = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert_eq!(n, 0, "300 gateway cycles allocated {n} times");
+    // The counter does count on an armed thread.
+    ARMED.with(|a| a.set(true));
+    drop(std::hint::black_box(vec![0u8; 8]));
+    ARMED.with(|a| a.set(false));
+    assert!(ALLOCATIONS.load(Ordering::Relaxed) > before);
+    let snap = ends.snapshot.read();
+    assert_eq!(
+        snap.state.state,
+        Some(State::Enabled),
+        "{:?}",
+        snap.state.fault
+    );
+    assert!(snap.timing.exchange.count > 0);
+    while ends.telemetry.pop().is_ok() {}
+    supervisor.stop();
+    sim.shutdown();
+}
