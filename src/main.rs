@@ -23,21 +23,26 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run the paper's simulation case offline and print the RMSE per joint.
-    Simulate(commands::simulate::SimulateArgs),
     /// Validate a configuration file: prints OK, or every problem and exits 1.
     CheckConfig {
         /// The TOML file to check.
         file: PathBuf,
     },
+    /// Run the daemon: UMAC link, real-time loop, operator socket.
+    Run(hcm_gateway::daemon::run::RunArgs),
     /// Talk to a running daemon over its operator socket.
     Ctl(ctl::CtlArgs),
+    /// Run the paper's simulation case offline and print the RMSE per joint.
+    Simulate(commands::simulate::SimulateArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     logging::init(cli.log_format);
     match cli.command {
+        Command::CheckConfig { file } => check_config(&file),
+        Command::Run(args) => hcm_gateway::daemon::run::run(args),
+        Command::Ctl(args) => ctl::run(args),
         Command::Simulate(args) => match commands::simulate::execute(&args) {
             Ok(report) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
@@ -50,8 +55,6 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Command::CheckConfig { file } => check_config(&file),
-        Command::Ctl(args) => ctl::run(args),
     }
 }
 

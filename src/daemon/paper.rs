@@ -1,0 +1,143 @@
+//! The paper's controllers plugged into the gateway cycle: the state
+//! estimator and the eight-axis backstepping family (`control::AxisControllers`)
+//! on the nominal `hcm-model`, with the conversions between the link's units
+//! (DAC volts, ADC counts) and the controllers' (motor volts, amperes); and
+//! `hcm-model` trajectories as the cycle's trajectories.
+
+use hcm_model::{DesiredState, HcmConfig, HcmDynamics, TravelAxis, Vector, AXES};
+
+use super::cycle::{LoopController, Measured, Reference, Trajectory};
+use crate::config::{ControllerConfig as GainsConfig, Gains};
+use crate::control::gains::single_joint;
+use crate::control::{
+    AxisControllers, BcGains, Controller, ControllerConfig, ControllerGains, EstimatorConfig,
+    GainError, NdoGains, PerJoint, SlidingGains, StateEstimator,
+};
+
+/// The configuration's gains as the controllers' type (paper options:
+/// sign switching, the paper's adaptation law, δ̂ from zero).
+pub fn controller_gains(gains: &Gains) -> ControllerGains<6> {
+    let j = PerJoint::from_array;
+    let sliding = |c1, c2, k, h, lambda| SlidingGains {
+        c1: j(c1),
+        c2: j(c2),
+        k: j(k),
+        h: j(h),
+        lambda,
+        delta_initial: 0.0,
+        switching: Default::default(),
+        adaptation: Default::default(),
+    };
+    match gains {
+        Gains::Bc(g) => ControllerGains::Bc(BcGains {
+            c1: j(g.c1),
+            c2: j(g.c2),
+            c3: j(g.c3),
+        }),
+        Gains::Absmc(g) => ControllerGains::Absmc(sliding(g.c1, g.c2, g.k, g.h, g.lambda)),
+        Gains::AbsmcNdo(g) => ControllerGains::AbsmcNdo {
+            sliding: sliding(g.c1, g.c2, g.k, g.h, g.lambda),
+            observer: NdoGains {
+                p2: j(g.p2),
+                p3: j(g.p3),
+            },
+        },
+    }
+}
+
+/// ABSMC+NDO (or ABSMC, BC) on axes 1–6 and the travel law on 7–8.
+pub struct PaperController {
+    controllers: AxisControllers,
+    estimator: StateEstimator<AXES>,
+    /// Motor volts per DAC volt.
+    amplifier_gain: f64,
+    /// Amperes per ADC count, per axis.
+    amps_per_count: [f64; AXES],
+}
+
+impl PaperController {
+    /// The selected controller with its configured gains on the nominal
+    /// model of `hcm`; the travel axes take the first slider's gains.
+    pub fn new(config: &GainsConfig, hcm: &HcmConfig) -> Result<Self, GainError> {
+        let gains = controller_gains(&config.gains(config.kind));
+        let limit = hcm.drive.voltage_limit;
+        let controllers = AxisControllers::new(
+            HcmDynamics::from_config(hcm),
+            [
+                TravelAxis::from_config(hcm, 0),
+                TravelAxis::from_config(hcm, 1),
+            ],
+            ControllerConfig::new(gains, PerJoint::splat(limit)),
+            ControllerConfig::new(single_joint(&gains, 0), PerJoint::splat(limit)),
+        )?;
+        let m = &hcm.motors;
+        let full = [
+            m.slider.adc_full_scale_current,
+            m.slider.adc_full_scale_current,
+            m.slider.adc_full_scale_current,
+            m.slider.adc_full_scale_current,
+            m.wheel.adc_full_scale_current,
+            m.wheel.adc_full_scale_current,
+            m.travel.adc_full_scale_current,
+            m.travel.adc_full_scale_current,
+        ];
+        Ok(Self {
+            controllers,
+            estimator: StateEstimator::new(EstimatorConfig::default()),
+            amplifier_gain: hcm.drive.amplifier_gain,
+            amps_per_count: full.map(|a| a / 32767.0),
+        })
+    }
+}
+
+impl LoopController for PaperController {
+    fn step(&mut self, m: &Measured, r: &Reference, dt: f64) -> [f64; AXES] {
+        let position = Vector::<AXES>::from_column_slice(&m.position);
+        let mut current = Vector::<AXES>::zeros();
+        for axis in 0..AXES {
+            current[axis] = f64::from(m.adc[axis]) * self.amps_per_count[axis];
+        }
+        let measured = self.estimator.update(&position, &current, dt);
+        let desired = DesiredState {
+            q: Vector::<AXES>::from_column_slice(&r.position),
+            qd: Vector::<AXES>::from_column_slice(&r.velocity),
+            qdd: Vector::<AXES>::from_column_slice(&r.acceleration),
+            qddd: Vector::<AXES>::from_column_slice(&r.jerk),
+        };
+        let (motor_volts, _, _) = self.controllers.step(&measured, &desired, dt);
+        motor_volts.map(|u| u / self.amplifier_gain)
+    }
+
+    fn applied(&mut self, dac_volts: &[f64; AXES]) {
+        let motor = dac_volts.map(|v| v * self.amplifier_gain);
+        self.controllers.applied(&motor);
+    }
+
+    fn reset(&mut self) {
+        self.estimator.reset();
+        self.controllers.hcm.reset();
+        for t in &mut self.controllers.travel {
+            t.reset();
+        }
+    }
+}
+
+/// An `hcm-model` trajectory as the cycle's trajectory.
+pub struct ModelTrajectory(pub hcm_model::Trajectory);
+
+impl Trajectory for ModelTrajectory {
+    fn duration(&self) -> f64 {
+        self.0.duration()
+    }
+    fn sample(&self, t: f64) -> Reference {
+        let d = self.0.eval(t);
+        let mut r = Reference::default();
+        for axis in 0..AXES {
+            r.position[axis] = d.q[axis];
+            r.velocity[axis] = d.qd[axis];
+            r.acceleration[axis] = d.qdd[axis];
+            r.jerk[axis] = d.qddd[axis];
+        }
+        r
+    }
+}
