@@ -12,6 +12,7 @@ pub mod link;
 pub mod logging;
 pub mod notify;
 pub mod operator;
+pub mod plots;
 pub mod rt;
 pub mod safety;
 pub mod simulate;

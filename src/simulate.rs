@@ -185,6 +185,9 @@ pub enum SimulateError {
     /// The requested simulated time is not a positive number of periods.
     #[error("duration {0} s: must be a positive number of seconds, at least one control period")]
     Duration(f64),
+    /// The figures could not be written.
+    #[error("figures: {0}")]
+    Plot(#[from] crate::plots::PlotError),
     /// The CSV could not be written.
     #[error("{path}: {source}")]
     Io {

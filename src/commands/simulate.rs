@@ -1,8 +1,9 @@
 //! `hcm-gateway simulate`: runs the paper's case 1 or 2 offline and prints
 //! the RMSE per joint in the form of the paper's Table 3 (or one JSON
-//! object), optionally writing every controller cycle to CSV.
+//! object), optionally writing every controller cycle to CSV and the
+//! paper's figures (PNG and SVG) beside it.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
 use hcm_model::{HcmConfig, Trajectory};
@@ -10,6 +11,7 @@ use serde_json::{json, Map, Value};
 
 use crate::control::gains::Law;
 use crate::control::{EstimatorConfig, ResistiveTerm, Switching};
+use crate::plots::{self, FigureOptions, Trace};
 use crate::simulate::{
     self, Case, RunOptions, RunResult, SimulateError, AXIS_NAMES, PAPER_TABLE_3,
 };
@@ -46,7 +48,8 @@ pub struct SimulateArgs {
     /// case, i.e. bc and absmc-ndo for case 1, absmc and absmc-ndo for case 2).
     #[arg(long, value_enum)]
     pub controller: Option<LawArg>,
-    /// Write a CSV of every controller cycle per run into this directory.
+    /// Write a CSV of every controller cycle per run, and the figures of the
+    /// runs (PNG and SVG, see docs/results.md), into this directory.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Print one JSON object instead of the table.
@@ -95,11 +98,7 @@ fn law_of(arg: LawArg) -> Law {
 }
 
 fn display_name(law: Law) -> &'static str {
-    match law {
-        Law::Bc => "BC",
-        Law::Absmc => "ABSMC",
-        Law::AbsmcNdo => "ABSMC+NDO",
-    }
+    law.display_name()
 }
 
 /// Runs the command; returns what to print.
@@ -149,11 +148,29 @@ pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
         }
         results.push(result);
     }
+    if let Some(dir) = &args.out {
+        write_figures(&results, dir)?;
+    }
     Ok(if args.json {
         json_report(&results).to_string()
     } else {
         table_report(&results)
     })
+}
+
+/// The paper's figures and the overview of all runs, beside the CSVs;
+/// named `case<N>-…` for the comparison, `case<N>-<law>-…` for one law.
+fn write_figures(results: &[RunResult], dir: &Path) -> Result<(), SimulateError> {
+    let Some(first) = results.first() else {
+        return Ok(());
+    };
+    let runs: Vec<Trace> = results.iter().map(Trace::from_run).collect();
+    let mut options = FigureOptions::for_case(first.case);
+    if let [only] = results {
+        options.file_prefix = format!("case{}-{}", only.case.number(), only.law.name());
+    }
+    plots::write_all(&runs, &options, dir)?;
+    Ok(())
 }
 
 fn per_axis(values: &[f64; 8]) -> Value {

@@ -503,6 +503,15 @@ impl Law {
             Self::AbsmcNdo => "absmc-ndo",
         }
     }
+
+    /// The law's name as the paper writes it, for tables and legends.
+    pub fn display_name(self) -> &'static str {
+        match self {
+            Self::Bc => "BC",
+            Self::Absmc => "ABSMC",
+            Self::AbsmcNdo => "ABSMC+NDO",
+        }
+    }
 }
 
 #[cfg(test)]
