@@ -235,6 +235,8 @@ fn figures_without_data_are_skipped() {
     assert_drawn(&decode_png(&written[0].png));
     let svg = std::fs::read_to_string(&written[0].svg).unwrap();
     assert!(svg.contains("Demo: joint position tracking error") && !svg.contains("paper"));
+    // Errors peaking at 50 µm are labelled in µm (µrad), not 0.05 mm.
+    assert_texts(&written[0].svg, &["e (µm)", "e (µrad)", "t (s)"]);
     assert!(
         plots::write_figure(Figure::Voltage, &[run], &options, dir.path())
             .unwrap()

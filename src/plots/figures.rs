@@ -38,8 +38,12 @@ fn truth_style() -> ShapeStyle {
 }
 
 /// The displayed unit of a signal on a joint, and the factor from SI.
-fn unit(signal: Signal, joint: &Joint) -> (&'static str, f64) {
+/// Tracking errors peaking below 0.1 mm (0.1 mrad) are shown in µm (µrad).
+fn unit(signal: Signal, joint: &Joint, peak: f64) -> (&'static str, f64) {
+    let small = peak < 1e-4;
     match (signal, joint.rotary) {
+        (Signal::TrackingError, false) if small => ("µm", 1e6),
+        (Signal::TrackingError, true) if small => ("µrad", 1e6),
         (Signal::TrackingError, false) => ("mm", 1e3),
         (Signal::TrackingError, true) => ("mrad", 1e3),
         (Signal::Voltage | Signal::MotorDisturbance | Signal::MotorDisturbanceEstimate, _) => {
@@ -50,9 +54,17 @@ fn unit(signal: Signal, joint: &Joint) -> (&'static str, f64) {
     }
 }
 
-fn line(trace: &Trace, signal: Signal, joint: &Joint, style: ShapeStyle) -> Option<Line> {
-    let values = trace.series(signal, joint.axis)?;
-    let (_, scale) = unit(signal, joint);
+/// The largest finite |value| of `signal` on `joint` over all runs.
+fn peak(runs: &[Trace], signal: Signal, joint: &Joint) -> f64 {
+    runs.iter()
+        .filter_map(|r| r.series(signal, joint.axis))
+        .flatten()
+        .filter(|v| v.is_finite())
+        .fold(0.0, |m, v| m.max(v.abs()))
+}
+
+fn line(trace: &Trace, signal: Signal, axis: usize, scale: f64, style: ShapeStyle) -> Option<Line> {
+    let values = trace.series(signal, axis)?;
     let scaled: Vec<f64> = values.iter().map(|v| v * scale).collect();
     Some(Line {
         style,
@@ -111,14 +123,17 @@ fn per_run(
     let panels = options
         .joints
         .iter()
-        .map(|joint| Panel {
-            caption: joint.name.clone(),
-            y_label: format!("{symbol} ({})", unit(signal, joint).0),
-            lines: runs
-                .iter()
-                .enumerate()
-                .filter_map(|(k, run)| line(run, signal, joint, run_style(k)))
-                .collect(),
+        .map(|joint| {
+            let (unit, scale) = unit(signal, joint, peak(runs, signal, joint));
+            Panel {
+                caption: joint.name.clone(),
+                y_label: format!("{symbol} ({unit})"),
+                lines: runs
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(k, run)| line(run, signal, joint.axis, scale, run_style(k)))
+                    .collect(),
+            }
         })
         .collect();
     let legend = runs
@@ -175,18 +190,19 @@ fn disturbance(
         .joints
         .iter()
         .map(|joint| {
+            let (unit, scale) = unit(truth, joint, peak(runs, truth, joint));
             let mut lines: Vec<Line> = estimating
                 .iter()
-                .filter_map(|&k| line(&runs[k], estimate, joint, estimate_style(k)))
+                .filter_map(|&k| line(&runs[k], estimate, joint.axis, scale, estimate_style(k)))
                 .collect();
             lines.extend(
                 truth_runs
                     .iter()
-                    .filter_map(|&k| line(&runs[k], truth, joint, truth_style())),
+                    .filter_map(|&k| line(&runs[k], truth, joint.axis, scale, truth_style())),
             );
             Panel {
                 caption: joint.name.clone(),
-                y_label: format!("{symbol} ({})", unit(truth, joint).0),
+                y_label: format!("{symbol} ({unit})"),
                 lines,
             }
         })

@@ -143,9 +143,15 @@ impl Trace {
     pub fn from_run(result: &RunResult) -> Self {
         let mut trace = Self::from_samples(result.law.display_name(), &result.records);
         if result.law != Law::AbsmcNdo {
-            trace.series.retain(|(signal, _), _| !signal.is_estimate());
+            trace.drop_estimates();
         }
         trace
+    }
+
+    /// Removes the disturbance estimates (a law without an observer logs
+    /// zeros there, which must not be drawn as an estimate).
+    pub fn drop_estimates(&mut self) {
+        self.series.retain(|(signal, _), _| !signal.is_estimate());
     }
 
     /// The legend label.
