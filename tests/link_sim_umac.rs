@@ -3,9 +3,9 @@
 //! unknown controller refused, missed cycles that never mismatch replies,
 //! a vanished controller, and a cycle that allocates nothing.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+
 use std::time::{Duration, Instant};
 
 use hcm_gateway::config::Config;
@@ -13,29 +13,6 @@ use hcm_gateway::link::{
     dac_from_volts, establish, AsciiCycle, CycleOutcome, LinkError, LinkOutputs,
 };
 use sim_umac::{SimConfig, SimHandle, TimingMode};
-
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-// SAFETY: forwards to the system allocator; only counts on an armed thread.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(|a| a.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if ARMED.with(|a| a.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 fn sim(lockstep: bool) -> SimHandle {
     let mut c = SimConfig::shipped();
@@ -229,19 +206,18 @@ fn a_cyclic_exchange_allocates_nothing() {
     let mut link = AsciiCycle::new(establish(&config.umac, &config.axes).unwrap());
     let mut out = LinkOutputs::default();
     fresh(&mut link, &out);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
     let mut fresh_cycles = 0;
-    for i in 0..200 {
-        out.dac[0] = (i % 7) as i16;
-        if let Ok(CycleOutcome::Fresh(_)) =
-            link.exchange(&out, Instant::now() + Duration::from_millis(50))
-        {
-            fresh_cycles += 1;
+    let n = counting_alloc::allocations_in(|| {
+        for i in 0..200 {
+            out.dac[0] = (i % 7) as i16;
+            if let Ok(CycleOutcome::Fresh(_)) =
+                link.exchange(&out, Instant::now() + Duration::from_millis(50))
+            {
+                fresh_cycles += 1;
+            }
         }
-    }
-    ARMED.with(|a| a.set(false));
-    let n = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    });
     assert_eq!(n, 0, "200 cyclic exchanges allocated {n} times");
+    counting_alloc::assert_counter_works();
     assert!(fresh_cycles >= 190, "{fresh_cycles}");
 }

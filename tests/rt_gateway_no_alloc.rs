@@ -3,9 +3,9 @@
 //! the safety check, the snapshot and telemetry, counted with a global
 //! allocator while the machine is enabled and holding.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+
 use std::time::{Duration, Instant};
 
 use hcm_gateway::config::Config;
@@ -15,29 +15,6 @@ use hcm_gateway::link::LinkSupervisor;
 use hcm_gateway::rt::{LoopConfig, LoopRunner, MonotonicPacer};
 use hcm_gateway::safety::{Event, State};
 use sim_umac::{SimConfig, TimingMode};
-
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-// SAFETY: forwards to the system allocator; only counts on an armed thread.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(|a| a.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if ARMED.with(|a| a.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
@@ -97,19 +74,13 @@ fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
     let ack = acks.pop().unwrap();
     assert_eq!(ack.result, Ok(State::Enabled));
 
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
-    for _ in 0..300 {
-        runner.step();
-    }
-    ARMED.with(|a| a.set(false));
-    let n = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let n = counting_alloc::allocations_in(|| {
+        for _ in 0..300 {
+            runner.step();
+        }
+    });
     assert_eq!(n, 0, "300 gateway cycles allocated {n} times");
-    // The counter does count on an armed thread.
-    ARMED.with(|a| a.set(true));
-    drop(std::hint::black_box(vec![0u8; 8]));
-    ARMED.with(|a| a.set(false));
-    assert!(ALLOCATIONS.load(Ordering::Relaxed) > before);
+    counting_alloc::assert_counter_works();
     let snap = ends.snapshot.read();
     assert_eq!(
         snap.state.state,

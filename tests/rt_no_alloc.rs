@@ -2,11 +2,12 @@
 //! machinery allocates nothing: the sleep, command poll, timing record,
 //! safety check, telemetry push and snapshot publish.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+
 use std::time::Duration;
 
+use counting_alloc::{allocations_in, assert_counter_works};
 use hcm_gateway::config::AXES;
 use hcm_gateway::rt::{
     Cycle, CycleContext, LockstepClock, LockstepPacer, LoopConfig, LoopRunner, MonotonicPacer,
@@ -15,53 +16,6 @@ use hcm_gateway::rt::{
 use hcm_gateway::safety::{
     AxisLimits, Event, Feedback, Outputs, Safety, SafetyParams, State, Verdict,
 };
-
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    // Const-initialised, no destructor: reading it never allocates.
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn count() {
-    if ARMED.with(|a| a.get()) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        count();
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations made on this thread while running `f`.
-fn allocations_in(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
-    f();
-    ARMED.with(|a| a.set(false));
-    ALLOCATIONS.load(Ordering::Relaxed) - before
-}
 
 #[derive(Debug, Clone, Copy)]
 enum Command {
@@ -204,9 +158,7 @@ fn exercise<P: Pacer>(pacer: P) {
 
 #[test]
 fn per_cycle_machinery_allocates_nothing() {
-    // The counter must see allocations at all, or the test proves nothing.
-    let n = allocations_in(|| drop(std::hint::black_box(vec![1u8; 16])));
-    assert!(n >= 1);
+    assert_counter_works();
 
     exercise(LockstepPacer::new(LockstepClock::new()));
     exercise(MonotonicPacer::new());
