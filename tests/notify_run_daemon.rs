@@ -132,3 +132,38 @@ fn the_daemon_notifies_systemd_and_stops_cleanly_on_sigterm() {
     );
     sim.shutdown();
 }
+
+#[test]
+fn modes_not_built_yet_are_refused_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml"),
+    )
+    .unwrap()
+    .replace("dip = \"trajectory-dip.toml\"", "");
+    for (from, to, says) in [
+        (
+            "cyclic_mode = \"ascii\"",
+            "cyclic_mode = \"dpram\"",
+            "umac.cyclic_mode",
+        ),
+        (
+            "timing = \"realtime\"",
+            "timing = \"lockstep\"",
+            "rt.timing",
+        ),
+    ] {
+        let config = dir.path().join("gw.toml");
+        std::fs::write(&config, shipped.replace(from, to)).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+            .args(["run", "--config"])
+            .arg(&config)
+            .arg("--socket")
+            .arg(dir.path().join("gw.sock"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says) && err.contains("not supported"), "{err}");
+    }
+}

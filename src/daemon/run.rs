@@ -55,8 +55,7 @@ pub fn run(args: RunArgs) -> ExitCode {
     match start_and_serve(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e}");
-            eprintln!("hcm-gateway run: {e}");
+            tracing::error!("hcm-gateway run: {e}");
             ExitCode::FAILURE
         }
     }
