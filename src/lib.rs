@@ -8,6 +8,7 @@ pub mod commands;
 pub mod config;
 pub mod control;
 pub mod ctl;
+pub mod daemon;
 pub mod link;
 pub mod logging;
 pub mod notify;
