@@ -75,8 +75,19 @@ impl Target for Controller {
 
     /// A bare controller knows `SIM STEP n` (run n servo cycles) and `SIM CYCLES`.
     fn sim_command(&mut self, c: &mut Cursor<'_>, reply: &mut Reply<'_>) -> Result<(), PmacError> {
+        if self.in_plc_commands() {
+            return Err(c.error("SIM commands cannot come from a PLC"));
+        }
         if c.eat_word("STEP") {
+            let at = c.offset();
             let n = c.integer("a cycle count")?;
+            if n > crate::machine::MAX_STEP {
+                return Err(PmacError::new(
+                    ERR_DATA,
+                    at,
+                    "too many cycles for one SIM STEP",
+                ));
+            }
             for _ in 0..n {
                 self.servo_cycle();
             }
@@ -309,7 +320,7 @@ fn run_line(
                         session.sim_in_line = true;
                         target.sim_command(&mut c, &mut reply)?;
                     }
-                    "IF" | "ELSE" | "ENDIF" | "ENDI" => {
+                    "IF" | "ELSE" | "ENDIF" | "ENDI" | "WHILE" | "ENDWHILE" | "ENDW" => {
                         return Err(PmacError::new(
                             ERR_NO_BUFFER,
                             at,
@@ -476,7 +487,7 @@ fn var_list(c: &mut Cursor<'_>) -> Result<Vec<VarRef>, PmacError> {
         (1, 1)
     };
     let last = u64::from(first.index) + u64::from(count.saturating_sub(1)) * u64::from(step);
-    if count == 0 || last >= VAR_COUNT as u64 {
+    if count == 0 || count as usize > VAR_COUNT || last >= VAR_COUNT as u64 {
         return Err(PmacError::new(
             ERR_DATA,
             at,
@@ -719,6 +730,14 @@ mod tests {
         assert_eq!(run(&mut c, &mut s, "P1="), "\u{7}ERR003\r");
         assert_eq!(run(&mut c, &mut s, "P8192=1"), "\u{7}ERR003\r");
         assert_eq!(run(&mut c, &mut s, "P8190..8195"), "\u{7}ERR003\r");
+        assert_eq!(run(&mut c, &mut s, "P0,4000000000,0"), "\u{7}ERR003\r");
+        let huge = "9".repeat(400);
+        run(&mut c, &mut s, &format!("I169=0*{huge} #1O50"));
+        assert_eq!(
+            run(&mut c, &mut s, "I169"),
+            "0\r\u{6}",
+            "NaN is stored as 0"
+        );
     }
 
     #[test]
@@ -871,6 +890,25 @@ mod tests {
         run(&mut c, &mut s, "DISABLE PLC 0");
         run(&mut c, &mut s, "SIM STEP 2");
         assert_eq!(run(&mut c, &mut s, "P2"), "2\r\u{6}");
+    }
+
+    #[test]
+    fn plc_cmd_statements_run_online_commands() {
+        let (mut c, mut s) = setup();
+        run(&mut c, &mut s, "#3O20");
+        assert!(c.core.mem.amp_enable(3));
+        let download = "OPEN PLC 0 CLEAR IF (P1 = 1) CMD\"#3K\" CMD\"SIM STEP 1\" P1 = 2 ENDIF CLOSE ENABLE PLC 0";
+        assert_eq!(run(&mut c, &mut s, download), "\u{6}");
+        run(&mut c, &mut s, "SIM STEP 2");
+        assert!(c.core.mem.amp_enable(3));
+        run(&mut c, &mut s, "P1=1 SIM STEP 1");
+        assert!(!c.core.mem.amp_enable(3), "killed by the PLC's CMD");
+        assert_eq!(c.core.mem.dac(3), 0);
+        assert_eq!(
+            run(&mut c, &mut s, "P1 SIM CYCLES"),
+            "2\r3\r\u{6}",
+            "SIM from a PLC is refused"
+        );
     }
 
     #[test]
