@@ -18,6 +18,8 @@ seed sim_plc count 'P1=P1+1'
 seed sim_plc ifelse 'IF (P1<10) P1=P1+1 ELSE P1=0 ENDIF'
 seed sim_plc nested 'IF (P1=0 AND P2!>3) IF (Q1!<2 OR Q2!=1) P2=ABS(-P2)%3 ENDIF ELSE P3=INT(P3/2) ENDIF'
 seed sim_plc mvar 'M10->Y:$C0,0,24 P1=M10 M10=P1+1'
+seed sim_plc while 'P1=0 WHILE (P1<5) P1=P1+1 ENDWHILE'
+seed sim_plc cmd 'CMD"P7=7 #1O5" IF (P7=7) P8=1 ENDIF'
 seed sim_plc lines 'P1=1\rP2=SQRT(P1)\nIF (P2>0)\0P3=P2*-1\rENDIF'
 
 seed operator_line status '{"jsonrpc":"2.0","id":1,"method":"status"}'

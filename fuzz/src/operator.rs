@@ -5,6 +5,8 @@
 //! for the daemon's loop core: the socket tests' `FakeCore` (the real safety
 //! state machine, the shipped gains, a `dip` trajectory, a scripted UMAC).
 
+use std::sync::OnceLock;
+
 use hcm_gateway::config::{Config, Gains};
 use hcm_gateway::operator::methods::{self, Method};
 use hcm_gateway::operator::rpc::{self, RpcError};
@@ -40,12 +42,17 @@ mod fake_core;
 pub use fake_core::FakeCore;
 
 /// The fake core on the shipped configuration with a `dip` trajectory: Idle.
+/// (The configuration is parsed once: parsing costs more than a request.)
 pub fn stand_in_core() -> FakeCore {
-    let text = include_str!("../../config/hcm-gateway.toml");
-    let mut config = Config::parse(text, "config/hcm-gateway.toml".as_ref())
-        .unwrap_or_else(|e| panic!("the shipped configuration does not parse: {e}"));
-    config.trajectories.insert("dip".into(), "dip.toml".into());
-    let core = FakeCore::new(&config);
+    static CONFIG: OnceLock<Config> = OnceLock::new();
+    let config = CONFIG.get_or_init(|| {
+        let text = include_str!("../../config/hcm-gateway.toml");
+        let mut config = Config::parse(text, "config/hcm-gateway.toml".as_ref())
+            .unwrap_or_else(|e| panic!("the shipped configuration does not parse: {e}"));
+        config.trajectories.insert("dip".into(), "dip.toml".into());
+        config
+    });
+    let core = FakeCore::new(config);
     assert_eq!(core.safety.state(), State::Idle);
     core
 }

@@ -41,6 +41,10 @@ fn sim_plc_samples() {
         b"CLOSE OPEN PLC 2 CLEAR P1=2",
         b"P1=1\rP2=2\nP3=3\0P4=4",
         b"$$$ P1=1",
+        b"P1=0 WHILE (P1<5) P1=P1+1 ENDWHILE",
+        b"WHILE (1=1) ENDWHILE",
+        b"CMD\"P7=7 #1O5\" P8=1",
+        b"CMD\"SIM STEP 1\" CMD\"OPEN PLC 1 CLEAR\"",
     ] {
         sim::plc_program(input);
     }
