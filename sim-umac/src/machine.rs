@@ -20,6 +20,9 @@ use crate::memory::flag;
 use crate::pmac::Controller;
 use hcm_model::{Plant, PlantOptions, Sensors, Vector, AXES};
 
+/// Most servo cycles one `SIM STEP` may ask for (it holds the server).
+pub const MAX_STEP: u32 = 1_000_000;
+
 /// The controller, its plant and the faults.
 #[derive(Debug, Clone)]
 pub struct Machine {
@@ -175,22 +178,22 @@ impl Machine {
             };
             mem.set_encoder(n, count);
             mem.set_adc(n, adc[k]);
-            mem.set_flags(
-                n,
-                flag::PLUS_LIMIT,
-                q[k] >= self.upper[k] || self.faults.plus_limit[k],
-            );
-            mem.set_flags(
-                n,
-                flag::MINUS_LIMIT,
-                q[k] <= self.lower[k] || self.faults.minus_limit[k],
-            );
-            mem.set_flags(
-                n,
-                flag::HOME,
-                (q[k] - self.home[k]).abs() <= self.home_band[k],
-            );
-            mem.set_flags(n, flag::FAULT, self.faults.amp_fault[k]);
+            let mut inputs = 0;
+            if q[k] >= self.upper[k] || self.faults.plus_limit[k] {
+                inputs |= flag::PLUS_LIMIT;
+            }
+            if q[k] <= self.lower[k] || self.faults.minus_limit[k] {
+                inputs |= flag::MINUS_LIMIT;
+            }
+            if (q[k] - self.home[k]).abs() <= self.home_band[k] {
+                inputs |= flag::HOME;
+            }
+            if self.faults.amp_fault[k] {
+                inputs |= flag::FAULT;
+            }
+            let all = flag::PLUS_LIMIT | flag::MINUS_LIMIT | flag::HOME | flag::FAULT;
+            mem.set_flags(n, all, false);
+            mem.set_flags(n, inputs, true);
         }
     }
 
@@ -213,6 +216,13 @@ impl Target for Machine {
         let at = c.offset();
         if c.eat_word("STEP") {
             let n = c.integer("a cycle count")?;
+            if n > MAX_STEP {
+                return Err(PmacError::new(
+                    crate::error::ERR_DATA,
+                    at,
+                    format!("SIM STEP {n}: at most {MAX_STEP} cycles per command"),
+                ));
+            }
             if !self.lockstep {
                 return Err(PmacError::new(
                     ERR_RUNNING,
@@ -317,6 +327,26 @@ mod tests {
         assert_ne!(m.controller.core.mem.encoder(8), frozen);
     }
 
+    /// `#nJ/` holds a slider against gravity and the disturbances once its
+    /// derivative gain is raised; on the travel axis (6.95 M counts/m) the
+    /// factory gains cannot hold the 2 V disturbance within Ixx11 (2000
+    /// counts = 0.29 mm) and the fatal following error kills the motor.
+    #[test]
+    fn closed_loop_holds_or_trips_the_fatal_following_error() {
+        let (mut m, mut s) = machine();
+        let r = execute(&mut m, &mut s, "I131=12800 #1J/ SIM STEP 4000 #1F #1?");
+        let lines: Vec<&str> = r.trim_end_matches('\u{6}').split('\r').collect();
+        let fe: f64 = lines[0].parse().unwrap();
+        assert!(fe.abs() < 1000.0, "{r:?}");
+        assert_eq!(
+            lines[1], "882000000000",
+            "closed loop, amplifier on, not yet in position"
+        );
+        let r = execute(&mut m, &mut s, "#7J/ SIM STEP 4000 #7?");
+        assert_eq!(r, "842000000004\r\u{6}", "killed on fatal following error");
+        assert!(!m.controller.core.mem.amp_enable(7));
+    }
+
     #[test]
     fn step_is_refused_in_realtime() {
         let mut m = Machine::new(&SimConfig::default(), false);
@@ -332,5 +362,6 @@ mod tests {
         let r = execute(&mut m, &mut s, "SIM STATE 1 SIM TIME");
         assert_eq!(r, "0e0\r0e0\r0e0\r0\r\u{6}");
         assert_eq!(execute(&mut m, &mut s, "SIM STATE 9"), "\u{7}ERR003\r");
+        assert_eq!(execute(&mut m, &mut s, "SIM STEP 1000001"), "\u{7}ERR003\r");
     }
 }
