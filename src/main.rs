@@ -32,6 +32,8 @@ enum Command {
     Run(hcm_gateway::daemon::run::RunArgs),
     /// Talk to a running daemon over its operator socket.
     Ctl(ctl::CtlArgs),
+    /// Run one dip with ABSMC+NDO against a sim-umac started in-process.
+    Demo(commands::demo::DemoArgs),
     /// Run the paper's simulation case offline and print the RMSE per joint.
     Simulate(commands::simulate::SimulateArgs),
 }
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
         Command::CheckConfig { file } => check_config(&file),
         Command::Run(args) => hcm_gateway::daemon::run::run(args),
         Command::Ctl(args) => ctl::run(args),
+        Command::Demo(args) => demo(&args),
         Command::Simulate(args) => match commands::simulate::execute(&args) {
             Ok(report) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
@@ -55,6 +58,32 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
+    }
+}
+
+fn demo(args: &commands::demo::DemoArgs) -> ExitCode {
+    match commands::demo::execute(args) {
+        Ok(summary) => {
+            let mut stdout = std::io::stdout().lock();
+            let _ = if args.json {
+                writeln!(
+                    stdout,
+                    "{}",
+                    serde_json::to_string(&summary).unwrap_or_default()
+                )
+            } else {
+                writeln!(stdout, "{summary}")
+            };
+            if summary.faults.is_empty() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+        Err(error) => {
+            eprintln!("hcm-gateway demo: {error}");
+            ExitCode::FAILURE
+        }
     }
 }
 

@@ -1,0 +1,575 @@
+//! `hcm-gateway demo`: the whole gateway against a sim-umac started inside
+//! the process. Nothing needs to be installed or configured: the shipped
+//! gateway configuration, mechanism and dip trajectory are embedded, the
+//! simulator listens on a free loopback port in realtime timing, and the
+//! daemon's own assembly (`daemon::Gateway`, the same code path as `run`:
+//! link supervisor, real-time loop, safety, operator core) drives it with the
+//! paper's ABSMC+NDO. The demo enables, runs one electrocoating dip, shows
+//! progress on stderr, then prints the tracking RMSE, peak voltages, loop
+//! timing and faults, and writes the run's trace to the output directory.
+//!
+//! [`DemoSession`] is the reusable part: the benchmarks start the same
+//! session at other rates.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::config::{Config, ControllerKind, CyclicMode, AXES};
+use crate::daemon::paper::{ModelTrajectory, PaperController};
+use crate::daemon::{Gateway, LoopController, Reference, Trajectory};
+use crate::operator::{Call, CoreHandle, TelemetryFrame};
+use crate::rt::TimingSummary;
+use hcm_model::AXIS_NAMES;
+
+/// The shipped gateway configuration, embedded so the demo needs no files.
+pub const EMBEDDED_CONFIG: &str = include_str!("../../config/hcm-gateway.toml");
+const EMBEDDED_CONFIG_ORIGIN: &str = "config/hcm-gateway.toml (embedded)";
+
+/// Options of `demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Directory for the trace and the plots.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Run only the first SECONDS of the dip (tests; default: the whole dip).
+    #[arg(long, hide = true, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Control rate in Hz (default: the shipped configuration's).
+    #[arg(long, hide = true)]
+    pub rate: Option<u32>,
+}
+
+/// Why the demo could not run to its end.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("embedded configuration: {0}")]
+    Config(#[from] crate::config::ConfigError),
+    #[error("sim-umac: {0}")]
+    Sim(String),
+    #[error("controller: {0}")]
+    Controller(String),
+    #[error("cannot start the gateway: {0}")]
+    Start(#[from] std::io::Error),
+    #[error("the operator core refused {call}: {reason}")]
+    Call { call: &'static str, reason: String },
+    #[error("{0}")]
+    Timeout(String),
+    #[error("--duration must be a positive number of seconds, got {0}")]
+    Duration(f64),
+    #[error("writing {path}: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("plots: {0}")]
+    Plot(String),
+}
+
+/// The first `duration` seconds of a trajectory.
+struct Truncated {
+    inner: Box<dyn Trajectory>,
+    duration: f64,
+}
+
+impl Trajectory for Truncated {
+    fn duration(&self) -> f64 {
+        self.duration.min(self.inner.duration())
+    }
+    fn sample(&self, t: f64) -> Reference {
+        self.inner.sample(t.min(self.duration()))
+    }
+}
+
+/// How a [`DemoSession`] is set up.
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    pub rate_hz: Option<u32>,
+    pub cyclic_mode: Option<CyclicMode>,
+    pub exchange_deadline_us: Option<u64>,
+    /// Only the first seconds of the dip.
+    pub duration: Option<f64>,
+    pub controller: ControllerKind,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self {
+            rate_hz: None,
+            cyclic_mode: None,
+            exchange_deadline_us: None,
+            duration: None,
+            controller: ControllerKind::AbsmcNdo,
+        }
+    }
+}
+
+/// sim-umac in this process plus the daemon's gateway connected to it.
+pub struct DemoSession {
+    pub config: Config,
+    pub gateway: Gateway,
+    pub sim_addr: SocketAddr,
+    /// Seconds of the trajectory that will be run.
+    pub trajectory_duration: f64,
+    sim: Option<sim_umac::SimHandle>,
+}
+
+/// The embedded gateway configuration.
+pub fn embedded_config() -> Result<Config, DemoError> {
+    Ok(Config::parse(
+        EMBEDDED_CONFIG,
+        Path::new(EMBEDDED_CONFIG_ORIGIN),
+    )?)
+}
+
+impl DemoSession {
+    /// Starts sim-umac on a free loopback port (realtime timing) and the
+    /// gateway with the paper's controller and the shipped dip.
+    pub fn start(options: &SessionOptions) -> Result<Self, DemoError> {
+        let mut config = embedded_config()?;
+        if let Some(rate) = options.rate_hz {
+            config.rt.rate_hz = rate;
+        }
+        if let Some(mode) = options.cyclic_mode {
+            config.umac.cyclic_mode = mode;
+        }
+        if let Some(us) = options.exchange_deadline_us {
+            config.umac.exchange_deadline_us = us;
+        }
+        config.controller.kind = options.controller;
+        // Without privileges these only warn; skip the warnings on a desktop.
+        config.rt.mlockall = false;
+
+        let hcm = hcm_model::HcmConfig::shipped();
+        let dip: Box<dyn Trajectory> =
+            Box::new(ModelTrajectory(hcm_model::Trajectory::shipped_for(&hcm)));
+        let mut sim_config = sim_umac::SimConfig::shipped();
+        // The machine stands at the start of the dip when powered on.
+        sim_config.file.plant.initial_position = dip.sample(0.0).position;
+        sim_config.file.server.listen = SocketAddr::from(([127, 0, 0, 1], 0));
+        sim_config.file.timing.mode = sim_umac::TimingMode::Realtime;
+        let sim = sim_umac::spawn(sim_config).map_err(|e| DemoError::Sim(e.to_string()))?;
+        let sim_addr = sim.local_addr();
+        config.umac.address = sim_addr.to_string();
+        config.umac.reconnect_backoff_initial_ms = 20;
+        config.validate(Path::new(EMBEDDED_CONFIG_ORIGIN))?;
+
+        let full = dip.duration();
+        let dip: Box<dyn Trajectory> = match options.duration {
+            Some(d) if !(d > 0.0 && d.is_finite()) => return Err(DemoError::Duration(d)),
+            Some(d) => Box::new(Truncated {
+                inner: dip,
+                duration: d,
+            }),
+            None => dip,
+        };
+        let trajectory_duration = options.duration.map_or(full, |d| d.min(full));
+        // The embedded configuration names exactly one trajectory, the dip.
+        let mut trajectories = vec![dip];
+        trajectories.truncate(config.trajectories.len());
+        let controller: Box<dyn LoopController> = Box::new(
+            PaperController::new(config.controller.kind, &hcm)
+                .map_err(|e| DemoError::Controller(e.to_string()))?,
+        );
+        let gateway = Gateway::start(&config, controller, trajectories)?;
+        Ok(Self {
+            config,
+            gateway,
+            sim_addr,
+            trajectory_duration,
+            sim: Some(sim),
+        })
+    }
+
+    pub fn core(&self) -> &CoreHandle {
+        &self.gateway.core
+    }
+
+    /// Calls the operator core, with the refusal as an error.
+    pub async fn call(&self, name: &'static str, call: Call) -> Result<Value, DemoError> {
+        self.gateway
+            .core
+            .call(call)
+            .await
+            .map_err(|e| DemoError::Call {
+                call: name,
+                reason: e.to_string(),
+            })
+    }
+
+    /// Waits until the link is up and the loop idle.
+    pub async fn wait_idle(&self, timeout: Duration) -> Result<(), DemoError> {
+        let end = Instant::now() + timeout;
+        loop {
+            let s = self.call("status", Call::Status).await?;
+            if s["state"] == "idle" && s["link_up"] == true {
+                return Ok(());
+            }
+            if Instant::now() > end {
+                return Err(DemoError::Timeout(format!(
+                    "the gateway did not come up idle with the link up within {timeout:?}: {s}"
+                )));
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+
+    /// The loop's timing statistics.
+    pub async fn timing(&self) -> Result<TimingSummary, DemoError> {
+        let v = self.call("stats", Call::Stats).await?;
+        Ok(timing_from_json(&v))
+    }
+
+    /// Disables the drives and stops the gateway and the simulator.
+    pub async fn shutdown(mut self) {
+        let _ = self.gateway.core.call(Call::Disable).await;
+        self.gateway.stop();
+        if let Some(sim) = self.sim.take() {
+            sim.shutdown();
+        }
+    }
+}
+
+fn percentiles_from_json(v: &Value) -> crate::rt::Percentiles {
+    let n = |k: &str| v[k].as_u64().unwrap_or(0);
+    crate::rt::Percentiles {
+        count: n("count"),
+        min_ns: n("min_ns"),
+        mean_ns: n("mean_ns"),
+        p50_ns: n("p50_ns"),
+        p99_ns: n("p99_ns"),
+        p999_ns: n("p999_ns"),
+        max_ns: n("max_ns"),
+    }
+}
+
+/// The `stats` answer back into a summary.
+pub fn timing_from_json(v: &Value) -> TimingSummary {
+    TimingSummary {
+        wake_latency: percentiles_from_json(&v["wake_latency"]),
+        exchange: percentiles_from_json(&v["exchange"]),
+        compute: percentiles_from_json(&v["compute"]),
+        period: percentiles_from_json(&v["period"]),
+        overruns: v["overruns"].as_u64().unwrap_or(0),
+        skipped_periods: v["skipped_periods"].as_u64().unwrap_or(0),
+        telemetry_dropped: v["telemetry_dropped"].as_u64().unwrap_or(0),
+    }
+}
+
+/// The run as seen through the loop's telemetry (sampled at
+/// `operator.telemetry_max_hz`).
+#[derive(Debug, Clone, Default)]
+pub struct DemoTrace {
+    pub time: Vec<f64>,
+    pub position: Vec<[f64; AXES]>,
+    pub desired: Vec<[f64; AXES]>,
+    pub voltage: Vec<[f64; AXES]>,
+}
+
+impl DemoTrace {
+    fn push(&mut self, t0: f64, f: &TelemetryFrame) {
+        self.time.push(f.time_s - t0);
+        self.position.push(f.position);
+        self.desired.push(f.desired);
+        self.voltage.push(f.voltage);
+    }
+
+    /// Root-mean-square tracking error per axis.
+    pub fn rmse(&self) -> [f64; AXES] {
+        let mut sum = [0.0; AXES];
+        for (p, d) in self.position.iter().zip(&self.desired) {
+            for axis in 0..AXES {
+                sum[axis] += (p[axis] - d[axis]).powi(2);
+            }
+        }
+        let n = self.position.len().max(1) as f64;
+        sum.map(|s| (s / n).sqrt())
+    }
+
+    /// Largest |error| per axis.
+    pub fn worst_error(&self) -> [f64; AXES] {
+        let mut w = [0.0f64; AXES];
+        for (p, d) in self.position.iter().zip(&self.desired) {
+            for axis in 0..AXES {
+                w[axis] = w[axis].max((p[axis] - d[axis]).abs());
+            }
+        }
+        w
+    }
+
+    /// Largest |DAC voltage| per axis.
+    pub fn peak_voltage(&self) -> [f64; AXES] {
+        let mut w = [0.0f64; AXES];
+        for v in &self.voltage {
+            for axis in 0..AXES {
+                w[axis] = w[axis].max(v[axis].abs());
+            }
+        }
+        w
+    }
+
+    /// One line per sample: t, then position, desired and voltage per axis.
+    pub fn to_csv(&self) -> String {
+        let mut out = String::from("t");
+        for what in ["q", "qd", "u"] {
+            for name in AXIS_NAMES {
+                out.push_str(&format!(",{what}_{name}"));
+            }
+        }
+        out.push('\n');
+        for i in 0..self.time.len() {
+            out.push_str(&format!("{:.6}", self.time[i]));
+            for row in [&self.position[i], &self.desired[i], &self.voltage[i]] {
+                for v in row {
+                    out.push_str(&format!(",{v:.9}"));
+                }
+            }
+            out.push('\n');
+        }
+        out
+    }
+}
+
+/// What the demo prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoSummary {
+    pub controller: String,
+    pub rate_hz: u32,
+    pub cyclic_mode: String,
+    pub trajectory_s: f64,
+    pub samples: usize,
+    /// Axis name → RMSE (m or rad).
+    pub rmse: serde_json::Map<String, Value>,
+    /// Axis name → largest |DAC voltage| (V).
+    pub peak_voltage: serde_json::Map<String, Value>,
+    pub timing: TimingSummary,
+    pub final_state: String,
+    /// Faults seen during the run (code: reason).
+    pub faults: Vec<String>,
+    pub files: Vec<PathBuf>,
+}
+
+fn per_axis(values: [f64; AXES]) -> serde_json::Map<String, Value> {
+    AXIS_NAMES
+        .iter()
+        .zip(values)
+        .map(|(n, v)| (n.to_string(), Value::from(v)))
+        .collect()
+}
+
+/// The configuration's spelling of a cyclic mode.
+pub fn mode_name(mode: CyclicMode) -> &'static str {
+    match mode {
+        CyclicMode::Ascii => "ascii",
+        CyclicMode::Dpram => "dpram",
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+impl std::fmt::Display for DemoSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "hcm-gateway demo: {} over the PMAC Ethernet link ({} mode, {} Hz), {:.1} s dip, {} samples",
+            self.controller, self.cyclic_mode, self.rate_hz, self.trajectory_s, self.samples
+        )?;
+        writeln!(f, "\n{:<9} {:>14} {:>12}", "axis", "RMSE", "peak |u| V")?;
+        for (i, name) in AXIS_NAMES.iter().enumerate() {
+            let unit = if (4..6).contains(&i) { "rad" } else { "m" };
+            let r = self.rmse[*name].as_f64().unwrap_or(f64::NAN);
+            let v = self.peak_voltage[*name].as_f64().unwrap_or(f64::NAN);
+            writeln!(f, "{name:<9} {r:>10.3e} {unit:<3} {v:>12.3}")?;
+        }
+        writeln!(
+            f,
+            "\nloop timing (µs)  {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "count", "p50", "p99", "p99.9", "max"
+        )?;
+        let t = &self.timing;
+        for (name, p) in [
+            ("wake latency", &t.wake_latency),
+            ("exchange", &t.exchange),
+            ("compute", &t.compute),
+            ("period", &t.period),
+        ] {
+            writeln!(
+                f,
+                "{name:<17} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                p.count,
+                us(p.p50_ns),
+                us(p.p99_ns),
+                us(p.p999_ns),
+                us(p.max_ns)
+            )?;
+        }
+        writeln!(
+            f,
+            "overruns {} (skipped periods {}), telemetry dropped {}",
+            t.overruns, t.skipped_periods, t.telemetry_dropped
+        )?;
+        if self.faults.is_empty() {
+            writeln!(f, "faults: none; final state {}", self.final_state)?;
+        } else {
+            writeln!(
+                f,
+                "faults: {}; final state {}",
+                self.faults.join("; "),
+                self.final_state
+            )?;
+        }
+        for file in &self.files {
+            writeln!(f, "wrote {}", file.display())?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs the demo to its end.
+pub fn execute(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    runtime.block_on(run_demo(args))
+}
+
+async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
+    let options = SessionOptions {
+        rate_hz: args.rate,
+        duration: args.duration,
+        ..SessionOptions::default()
+    };
+    let session = DemoSession::start(&options)?;
+    eprintln!(
+        "demo: sim-umac listening on {}, gateway at {} Hz ({} mode)",
+        session.sim_addr,
+        session.config.rt.rate_hz,
+        mode_name(session.config.umac.cyclic_mode)
+    );
+    let result = drive(&session).await;
+    let timing = session.timing().await;
+    session.shutdown().await;
+    let (trace, faults, final_state) = result?;
+    let timing = timing?;
+    let files = write_outputs(&args.out, &trace)?;
+    Ok(DemoSummary {
+        controller: "ABSMC+NDO".into(),
+        rate_hz: options.rate_hz.unwrap_or(embedded_config()?.rt.rate_hz),
+        cyclic_mode: mode_name(embedded_config()?.umac.cyclic_mode).into(),
+        trajectory_s: trace.time.last().copied().unwrap_or(0.0),
+        samples: trace.time.len(),
+        rmse: per_axis(trace.rmse()),
+        peak_voltage: per_axis(trace.peak_voltage()),
+        timing,
+        final_state,
+        faults,
+        files,
+    })
+}
+
+/// Enable, run the dip while recording telemetry, and report progress.
+async fn drive(session: &DemoSession) -> Result<(DemoTrace, Vec<String>, String), DemoError> {
+    session.wait_idle(Duration::from_secs(10)).await?;
+    session.call("enable", Call::Enable).await?;
+    let mut telemetry = session.gateway.telemetry.clone();
+    telemetry.borrow_and_update();
+    session
+        .call(
+            "run",
+            Call::Run {
+                trajectory: "dip".into(),
+            },
+        )
+        .await?;
+    let mut trace = DemoTrace::default();
+    let mut faults = Vec::new();
+    let mut t0 = None;
+    let mut last_progress = Instant::now();
+    let limit = Duration::from_secs_f64(session.trajectory_duration + 10.0);
+    let started = Instant::now();
+    let final_state = loop {
+        let changed = tokio::time::timeout(Duration::from_millis(200), telemetry.changed()).await;
+        if let Ok(Err(_)) = changed {
+            return Err(DemoError::Timeout("the telemetry pump stopped".into()));
+        }
+        let frame = telemetry.borrow_and_update().clone();
+        if frame.state == "running" || frame.state == "stopping" {
+            let start = *t0.get_or_insert(frame.time_s);
+            if trace.time.last().is_none_or(|&t| frame.time_s - start > t) {
+                trace.push(start, &frame);
+            }
+        }
+        if last_progress.elapsed() >= Duration::from_secs(1) {
+            last_progress = Instant::now();
+            let worst = frame
+                .position
+                .iter()
+                .zip(&frame.desired)
+                .enumerate()
+                .map(|(i, (p, d))| (i, (p - d).abs()))
+                .fold((0, 0.0f64), |a, b| if b.1 > a.1 { b } else { a });
+            eprintln!(
+                "  t = {:5.1} s  {:<8}  worst |error| now: {} {:.3e}",
+                t0.map_or(0.0, |s| frame.time_s - s),
+                frame.state,
+                AXIS_NAMES[worst.0],
+                worst.1
+            );
+        }
+        let s = session.call("status", Call::Status).await?;
+        if let Some(reason) = s["fault"]["reason"].as_str() {
+            let line = format!(
+                "{}: {reason}",
+                s["fault"]["code"].as_str().unwrap_or("fault")
+            );
+            if !faults.contains(&line) {
+                eprintln!("  fault: {line}");
+                faults.push(line);
+            }
+        }
+        let state = s["state"].as_str().unwrap_or("unknown").to_string();
+        if !trace.time.is_empty() && s["trajectory"].is_null() && state != "running" {
+            break state;
+        }
+        if state == "fault" {
+            break state;
+        }
+        if started.elapsed() > limit {
+            return Err(DemoError::Timeout(format!(
+                "the dip did not finish within {limit:?} (state {state})"
+            )));
+        }
+    };
+    Ok((trace, faults, final_state))
+}
+
+fn write_file(path: PathBuf, contents: &[u8]) -> Result<PathBuf, DemoError> {
+    std::fs::write(&path, contents).map_err(|source| DemoError::Write {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+/// The trace as CSV (and the plots) in `dir`.
+fn write_outputs(dir: &Path, trace: &DemoTrace) -> Result<Vec<PathBuf>, DemoError> {
+    std::fs::create_dir_all(dir).map_err(|source| DemoError::Write {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let files = vec![write_file(
+        dir.join("demo-trace.csv"),
+        trace.to_csv().as_bytes(),
+    )?];
+    Ok(files)
+}
