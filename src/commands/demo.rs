@@ -94,6 +94,8 @@ pub struct SessionOptions {
     pub rate_hz: Option<u32>,
     pub cyclic_mode: Option<CyclicMode>,
     pub exchange_deadline_us: Option<u64>,
+    /// Pin the loop thread to this CPU.
+    pub core: Option<usize>,
     /// Only the first seconds of the dip.
     pub duration: Option<f64>,
     pub controller: ControllerKind,
@@ -105,6 +107,7 @@ impl Default for SessionOptions {
             rate_hz: None,
             cyclic_mode: None,
             exchange_deadline_us: None,
+            core: None,
             duration: None,
             controller: ControllerKind::AbsmcNdo,
         }
@@ -142,6 +145,9 @@ impl DemoSession {
         }
         if let Some(us) = options.exchange_deadline_us {
             config.umac.exchange_deadline_us = us;
+        }
+        if options.core.is_some() {
+            config.rt.core = options.core;
         }
         config.controller.kind = options.controller;
         // Without privileges these only warn; skip the warnings on a desktop.

@@ -1,0 +1,244 @@
+//! Over-the-wire benchmarks of the gateway against sim-umac on loopback
+//! (not criterion: these are long real-time runs, measured by the loop's own
+//! allocation-free histograms). `cargo bench --bench link -- <what> [secs]`:
+//!
+//! - `rate [secs]`: steps the control rate up (1, 2, 2.26, 3, 4, 5 kHz) and
+//!   reports whether each ran `secs` (10) seconds holding position with no
+//!   overrun and no fault, in `ascii` mode.
+//! - `timing [secs]`: 1 kHz and 2 kHz for `secs` (60) seconds each, without
+//!   and with a busy-loop thread on the other core (loop pinned to CPU 1,
+//!   load on CPU 0): wake latency and period p50/p99/p99.9/max.
+//! - `echo [n]`: `n` (20000) cyclic exchanges (the daemon's `AsciiCycle`)
+//!   against sim-umac and, in the same run, a bare TCP echo on loopback of
+//!   the same request and reply sizes; the ratio of the medians.
+//!
+//! With no argument, all three with their defaults.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use hcm_gateway::commands::demo::{DemoSession, SessionOptions};
+use hcm_gateway::config::AXES;
+use hcm_gateway::link::{establish, AsciiCycle, CycleOutcome, LinkOutputs};
+use hcm_gateway::operator::Call;
+use hcm_gateway::rt::{Histogram, Percentiles, TimingSummary};
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+fn row(name: &str, p: &Percentiles) -> String {
+    format!(
+        "{name:<14} n={:<8} p50 {:>8.1} µs  p99 {:>8.1} µs  p99.9 {:>8.1} µs  max {:>8.1} µs",
+        p.count,
+        us(p.p50_ns),
+        us(p.p99_ns),
+        us(p.p999_ns),
+        us(p.max_ns)
+    )
+}
+
+/// Holds position at `rate` for `secs`; the loop's timing and the final state.
+fn hold(rate: u32, secs: f64, core: Option<usize>) -> (TimingSummary, String, u64) {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
+    runtime.block_on(async {
+        let period_us = 1_000_000 / u64::from(rate);
+        let options = SessionOptions {
+            rate_hz: Some(rate),
+            // The reply must arrive within 60 % of the period.
+            exchange_deadline_us: Some(period_us * 6 / 10),
+            core,
+            ..SessionOptions::default()
+        };
+        let session = DemoSession::start(&options).expect("demo session");
+        session
+            .wait_idle(Duration::from_secs(10))
+            .await
+            .expect("gateway idle");
+        session.call("enable", Call::Enable).await.expect("enable");
+        let before = session.timing().await.expect("stats");
+        tokio::time::sleep(Duration::from_secs_f64(secs)).await;
+        let timing = session.timing().await.expect("stats");
+        let status = session.call("status", Call::Status).await.expect("status");
+        let state = match status["fault"]["reason"].as_str() {
+            Some(r) => format!("fault: {r}"),
+            None => status["state"].as_str().unwrap_or("?").to_string(),
+        };
+        session.shutdown().await;
+        (timing, state, timing.overruns - before.overruns)
+    })
+}
+
+fn rate(secs: f64) {
+    println!("== rate: highest control rate held {secs} s without an overrun (ascii mode)");
+    let mut best = None;
+    for rate in [1000, 2000, 2260, 3000, 4000, 5000] {
+        let (t, state, overruns) = hold(rate, secs, None);
+        let ok = overruns == 0 && state == "enabled";
+        println!(
+            "{rate:>5} Hz: {}  overruns while enabled {overruns}, state {state}; exchange p99 {:.1} µs max {:.1} µs, period max {:.1} µs",
+            if ok { "PASS" } else { "FAIL" },
+            us(t.exchange.p99_ns),
+            us(t.exchange.max_ns),
+            us(t.period.max_ns)
+        );
+        if ok {
+            best = Some(rate);
+        }
+    }
+    match best {
+        Some(r) => println!("highest passing rate: {r} Hz"),
+        None => println!("no rate passed"),
+    }
+}
+
+fn timing(secs: f64) {
+    println!("== timing: {secs} s per run, loop pinned to CPU 1");
+    for rate in [1000, 2000] {
+        for loaded in [false, true] {
+            let stop = Arc::new(AtomicBool::new(false));
+            let load = loaded.then(|| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    core_affinity::set_for_current(core_affinity::CoreId { id: 0 });
+                    let mut x = 0u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                    }
+                })
+            });
+            let (t, state, overruns) = hold(rate, secs, Some(1));
+            stop.store(true, Ordering::Relaxed);
+            if let Some(l) = load {
+                let _ = l.join();
+            }
+            println!(
+                "-- {rate} Hz, {}: state {state}, overruns {overruns} (total {}, skipped {})",
+                if loaded { "busy loop on CPU 0" } else { "no extra load" },
+                t.overruns,
+                t.skipped_periods
+            );
+            println!("{}", row("wake latency", &t.wake_latency));
+            println!("{}", row("period", &t.period));
+            println!("{}", row("exchange", &t.exchange));
+            println!("{}", row("compute", &t.compute));
+        }
+    }
+}
+
+/// A loopback server that reads `request` bytes and answers `reply` bytes.
+fn echo_server(request: usize, reply: usize) -> SocketAddr {
+    let listener = TcpListener::bind("127.0.0.1:0").expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    std::thread::spawn(move || {
+        if let Ok((mut s, _)) = listener.accept() {
+            let _ = s.set_nodelay(true);
+            let mut buf = vec![0u8; request];
+            let answer = vec![b'0'; reply];
+            while s.read_exact(&mut buf).is_ok() {
+                if s.write_all(&answer).is_err() {
+                    break;
+                }
+            }
+        }
+    });
+    addr
+}
+
+fn echo(n: usize) {
+    println!("== echo: {n} cyclic exchanges vs a bare TCP echo of the same sizes, same run");
+    let mut sim_config = sim_umac::SimConfig::shipped();
+    sim_config.file.server.listen = SocketAddr::from(([127, 0, 0, 1], 0));
+    sim_config.file.timing.mode = sim_umac::TimingMode::Realtime;
+    let sim = sim_umac::spawn(sim_config).expect("sim-umac");
+    let mut config = hcm_gateway::commands::demo::embedded_config().expect("config");
+    config.umac.address = sim.local_addr().to_string();
+    let session = establish(&config.umac, &config.axes).expect("link set-up");
+    // The same line the cycle sends: DAC and enable writes, then queries.
+    let mut line = String::new();
+    for v in &session.axes {
+        line.push_str(&format!("{}=0 {}=0 ", v.dac, v.amp_enable));
+    }
+    for field in 0..3 {
+        for v in &session.axes {
+            let name = [&v.encoder, &v.adc, &v.flags][field];
+            line.push_str(name);
+            line.push(' ');
+        }
+    }
+    let request_len = pmac_protocol::Request::get_response(line.trim_end().as_bytes())
+        .expect("request")
+        .encoded_len();
+    let mut cycle = AsciiCycle::new(session);
+    let outputs = LinkOutputs {
+        dac: [0; AXES],
+        amp_enable: [false; AXES],
+    };
+    let mut exchange = Histogram::new();
+    let mut tcp = Histogram::new();
+    // Warm up, and learn the reply size.
+    for _ in 0..200 {
+        let _ = cycle.exchange(&outputs, Instant::now() + Duration::from_secs(1));
+    }
+    let reply_len = cycle.connection().reply().len();
+    let mut stream = TcpStream::connect(echo_server(request_len, reply_len)).expect("echo");
+    stream.set_nodelay(true).expect("nodelay");
+    let req = vec![b'M'; request_len];
+    let mut rep = vec![0u8; reply_len];
+    // Interleaved so both see the same machine load.
+    for _ in 0..n {
+        let t0 = Instant::now();
+        match cycle.exchange(&outputs, Instant::now() + Duration::from_secs(1)) {
+            Ok(CycleOutcome::Fresh(_)) => exchange.record(t0.elapsed().as_nanos() as u64),
+            other => panic!("cyclic exchange: {other:?}"),
+        }
+        let t0 = Instant::now();
+        stream.write_all(&req).expect("echo write");
+        stream.read_exact(&mut rep).expect("echo read");
+        tcp.record(t0.elapsed().as_nanos() as u64);
+    }
+    let (e, t) = (exchange.summary(), tcp.summary());
+    println!("request {request_len} B, reply {reply_len} B");
+    println!("{}", row("cyclic exchange", &e));
+    println!("{}", row("bare TCP echo", &t));
+    println!(
+        "ratio exchange/echo: p50 {:.2}, p99 {:.2}, mean {:.2}",
+        e.p50_ns as f64 / t.p50_ns.max(1) as f64,
+        e.p99_ns as f64 / t.p99_ns.max(1) as f64,
+        e.mean_ns as f64 / t.mean_ns.max(1) as f64
+    );
+    sim.shutdown();
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; the rest are ours.
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let number = |default: f64| {
+        args.get(1)
+            .and_then(|s| s.parse::<f64>().ok())
+            .unwrap_or(default)
+    };
+    match args.first().map(String::as_str) {
+        Some("rate") => rate(number(10.0)),
+        Some("timing") => timing(number(60.0)),
+        Some("echo") => echo(number(20000.0) as usize),
+        None => {
+            echo(20000);
+            rate(10.0);
+            timing(60.0);
+        }
+        Some(other) => {
+            eprintln!("unknown benchmark {other:?}: rate [secs] | timing [secs] | echo [n]");
+            std::process::exit(2);
+        }
+    }
+}
