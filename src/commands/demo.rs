@@ -20,9 +20,11 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::config::{Config, ControllerKind, CyclicMode, AXES};
+use crate::daemon::core::ControllerFactory;
 use crate::daemon::paper::{ModelTrajectory, PaperController};
 use crate::daemon::{Gateway, LoopController, Reference, Trajectory};
 use crate::operator::{Call, CoreHandle, TelemetryFrame};
+use crate::plots;
 use crate::rt::TimingSummary;
 use hcm_model::AXIS_NAMES;
 
@@ -143,9 +145,11 @@ impl DemoSession {
         if let Some(mode) = options.cyclic_mode {
             config.umac.cyclic_mode = mode;
         }
-        if let Some(us) = options.exchange_deadline_us {
-            config.umac.exchange_deadline_us = us;
-        }
+        // The simulator shares this machine's CPUs with the loop: allow the
+        // reply 90 % of the period (the shipped 600 µs is for a real UMAC).
+        config.umac.exchange_deadline_us = options
+            .exchange_deadline_us
+            .unwrap_or(config.period().as_micros() as u64 * 9 / 10);
         if options.core.is_some() {
             config.rt.core = options.core;
         }
@@ -180,11 +184,18 @@ impl DemoSession {
         // The embedded configuration names exactly one trajectory, the dip.
         let mut trajectories = vec![dip];
         trajectories.truncate(config.trajectories.len());
+        // As `run` builds them: the configured law and gains, and a factory
+        // for `controller.set` / `gains.set`.
         let controller: Box<dyn LoopController> = Box::new(
-            PaperController::new(config.controller.kind, &hcm)
+            PaperController::new(&config.controller, &hcm)
                 .map_err(|e| DemoError::Controller(e.to_string()))?,
         );
-        let gateway = Gateway::start(&config, controller, trajectories)?;
+        let factory: ControllerFactory = Box::new(move |gains| {
+            PaperController::new(gains, &hcm)
+                .map(|c| Box::new(c) as Box<dyn LoopController>)
+                .map_err(|e| e.to_string())
+        });
+        let gateway = Gateway::start(&config, controller, trajectories, factory)?;
         Ok(Self {
             config,
             gateway,
@@ -310,7 +321,7 @@ impl DemoTrace {
         w
     }
 
-    /// Largest |DAC voltage| per axis.
+    /// Largest |DAC command| per axis (V, ±10 V full scale).
     pub fn peak_voltage(&self) -> [f64; AXES] {
         let mut w = [0.0f64; AXES];
         for v in &self.voltage {
@@ -353,7 +364,8 @@ pub struct DemoSummary {
     pub samples: usize,
     /// Axis name → RMSE (m or rad).
     pub rmse: serde_json::Map<String, Value>,
-    /// Axis name → largest |DAC voltage| (V).
+    /// Axis name → largest |DAC command| (V, ±10 V full scale; the motor
+    /// sees `drive.amplifier_gain` times this).
     pub peak_voltage: serde_json::Map<String, Value>,
     pub timing: TimingSummary,
     pub final_state: String,
@@ -389,12 +401,12 @@ impl std::fmt::Display for DemoSummary {
             "hcm-gateway demo: {} over the PMAC Ethernet link ({} mode, {} Hz), {:.1} s dip, {} samples",
             self.controller, self.cyclic_mode, self.rate_hz, self.trajectory_s, self.samples
         )?;
-        writeln!(f, "\n{:<9} {:>14} {:>12}", "axis", "RMSE", "peak |u| V")?;
+        writeln!(f, "\n{:<9} {:>14} {:>14}", "axis", "RMSE", "peak DAC |u|")?;
         for (i, name) in AXIS_NAMES.iter().enumerate() {
             let unit = if (4..6).contains(&i) { "rad" } else { "m" };
             let r = self.rmse[*name].as_f64().unwrap_or(f64::NAN);
             let v = self.peak_voltage[*name].as_f64().unwrap_or(f64::NAN);
-            writeln!(f, "{name:<9} {r:>10.3e} {unit:<3} {v:>12.3}")?;
+            writeln!(f, "{name:<9} {r:>10.3e} {unit:<3} {v:>12.3} V")?;
         }
         writeln!(
             f,
@@ -573,9 +585,37 @@ fn write_outputs(dir: &Path, trace: &DemoTrace) -> Result<Vec<PathBuf>, DemoErro
         path: dir.to_path_buf(),
         source,
     })?;
-    let files = vec![write_file(
+    let mut files = vec![write_file(
         dir.join("demo-trace.csv"),
         trace.to_csv().as_bytes(),
     )?];
+    let plot = |e: plots::PlotError| DemoError::Plot(e.to_string());
+    let mut run = plots::Trace::new("ABSMC+NDO over the wire", trace.time.clone());
+    let gain = hcm_model::HcmConfig::shipped().drive.amplifier_gain;
+    for axis in 0..AXES {
+        let error = trace
+            .position
+            .iter()
+            .zip(&trace.desired)
+            .map(|(p, d)| p[axis] - d[axis])
+            .collect();
+        run.insert(plots::Signal::TrackingError, axis, error)
+            .map_err(plot)?;
+        // The figures show the motor voltage: DAC volts × amplifier gain.
+        let volts = trace.voltage.iter().map(|v| v[axis] * gain).collect();
+        run.insert(plots::Signal::Voltage, axis, volts)
+            .map_err(plot)?;
+    }
+    let options = plots::FigureOptions::named("hcm-gateway demo (sim-umac, 1 kHz)", "demo");
+    let runs = [run];
+    for figure in [plots::Figure::TrackingError, plots::Figure::Voltage] {
+        if let Some(w) = plots::write_figure(figure, &runs, &options, dir).map_err(plot)? {
+            files.push(w.png);
+            files.push(w.svg);
+        }
+    }
+    let w = plots::write_overview(&runs, &options, dir).map_err(plot)?;
+    files.push(w.png);
+    files.push(w.svg);
     Ok(files)
 }
