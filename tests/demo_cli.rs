@@ -1,7 +1,7 @@
 //! `hcm-gateway demo` as a user runs it: a child process with no
 //! configuration, a shortened dip, `--json`. Checks the summary's shape and
 //! that the over-the-wire run really tracked (RMSE bounded, loop cycled,
-//! trace written).
+//! trace and figures written).
 
 use std::process::Command;
 
@@ -46,6 +46,13 @@ fn demo_runs_a_short_dip_against_its_own_sim_umac_and_prints_json() {
     assert!(summary["samples"].as_u64().unwrap() > 300, "{summary}");
     let csv = std::fs::read_to_string(dir.path().join("demo-trace.csv")).unwrap();
     assert!(csv.starts_with("t,q_l1,"), "{}", &csv[..40.min(csv.len())]);
+    for figure in ["tracking-error", "voltage", "overview"] {
+        for ext in ["png", "svg"] {
+            let path = dir.path().join(format!("demo-{figure}.{ext}"));
+            let len = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 1000, "{} missing or empty", path.display());
+        }
+    }
 }
 
 #[test]
