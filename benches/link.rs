@@ -109,7 +109,9 @@ fn timing(secs: f64) {
                     core_affinity::set_for_current(core_affinity::CoreId { id: 0 });
                     let mut x = 0u64;
                     while !stop.load(Ordering::Relaxed) {
-                        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
                     }
                 })
             });
@@ -120,7 +122,11 @@ fn timing(secs: f64) {
             }
             println!(
                 "-- {rate} Hz, {}: state {state}, overruns {overruns} (total {}, skipped {})",
-                if loaded { "busy loop on CPU 0" } else { "no extra load" },
+                if loaded {
+                    "busy loop on CPU 0"
+                } else {
+                    "no extra load"
+                },
                 t.overruns,
                 t.skipped_periods
             );
