@@ -57,6 +57,10 @@ impl UndocumentedCode {
     }
 }
 
+/// A request borrowing its data, as a client sends it:
+/// `RequestRef::flush()`, `RequestRef::get_mem(0x1140, 64)`.
+pub type RequestRef<'a> = Request<&'a [u8]>;
+
 /// One request packet, typed.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Request<D = Bytes> {
@@ -203,6 +207,9 @@ fn check_len(
     }
 }
 
+/// The constructors are generic over the data type so that the same call
+/// builds a client's `Request<&[u8]>` or a server-side `Request<Bytes>`;
+/// where nothing else fixes it, name it: `RequestRef::flush()`.
 impl<D: AsRef<[u8]>> Request<D> {
     /// GETRESPONSE with an ASCII command (at most 1492 bytes).
     pub fn get_response(command: D) -> Result<Self, EncodeError> {
@@ -343,15 +350,18 @@ impl<D: AsRef<[u8]>> Request<D> {
             length,
         };
         let data_len = self.payload().len();
+        let check_data = || {
+            check_len(
+                code,
+                "data length",
+                data_len,
+                MAX_DATA_LEN,
+                "at most 1492 bytes",
+            )
+        };
         Ok(match *self {
             Self::SendLine { .. } | Self::GetResponse { .. } | Self::SetMem { .. } => {
-                check_len(
-                    code,
-                    "data length",
-                    data_len,
-                    MAX_DATA_LEN,
-                    "at most 1492 bytes",
-                )?;
+                check_data()?;
                 let value = match *self {
                     Self::SetMem { offset, .. } => offset,
                     _ => 0,
@@ -401,13 +411,7 @@ impl<D: AsRef<[u8]>> Request<D> {
                 ..
             } => match request_type {
                 RequestType::Download => {
-                    check_len(
-                        code,
-                        "data length",
-                        data_len,
-                        MAX_DATA_LEN,
-                        "at most 1492 bytes",
-                    )?;
+                    check_data()?;
                     download(value, index, data_len)
                 }
                 RequestType::Upload => {
@@ -736,10 +740,10 @@ mod tests {
             })
         ));
         assert!(Request::get_response(&long[..1492]).is_ok());
-        assert!(Request::<&[u8]>::get_mem(0, 0).is_err());
-        assert!(Request::<&[u8]>::get_mem(0, 1401).is_err());
-        assert!(Request::<&[u8]>::ctrl_response(0).is_err());
-        assert!(Request::<&[u8]>::get_buffer(0).is_err());
+        assert!(RequestRef::get_mem(0, 0).is_err());
+        assert!(RequestRef::get_mem(0, 1401).is_err());
+        assert!(RequestRef::ctrl_response(0).is_err());
+        assert!(RequestRef::get_buffer(0).is_err());
         assert!(Request::write_buffer(&long[..1025]).is_err());
     }
 
