@@ -138,6 +138,8 @@ pub struct AsciiCycle {
     missed: u32,
     /// A raw command (not the cyclic request) is in flight.
     raw_in_flight: bool,
+    /// The watchdog heartbeat written with the next request.
+    heartbeat: i64,
 }
 
 impl AsciiCycle {
@@ -149,6 +151,7 @@ impl AsciiCycle {
             values: [Number::Int(0); QUERIES],
             missed: 0,
             raw_in_flight: false,
+            heartbeat: 1,
         }
     }
 
@@ -217,6 +220,9 @@ impl AsciiCycle {
                 )
                 .map_err(batch)?;
             }
+            self.heartbeat = self.heartbeat % 8_000_000 + 1;
+            line.assign(super::watchdog::HEARTBEAT, Value::Int(self.heartbeat))
+                .map_err(batch)?;
             for v in &self.vars {
                 line.query(&v.encoder).map_err(batch)?;
             }

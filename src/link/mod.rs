@@ -9,6 +9,7 @@ pub mod cyclic;
 pub mod mvars;
 pub mod setup;
 pub mod supervisor;
+pub mod watchdog;
 
 use std::net::SocketAddr;
 use std::time::Duration;

@@ -78,6 +78,9 @@ pub fn establish(umac: &UmacConfig, axes: &[AxisConfig]) -> Result<Session, Link
     for line in join_lines(&words, SETUP_LINE) {
         conn.command(&line, timeout)?;
     }
+    for line in super::watchdog::program(&vars) {
+        conn.command(&line, timeout)?;
+    }
     tracing::info!(%addr, cid, %version, "UMAC link set up");
     Ok(Session {
         conn,

@@ -154,16 +154,19 @@ pub fn write_config(dir: &Path, umac: SocketAddr, s: &DaemonSettings) -> (PathBu
             "cyclic_mode = \"ascii\"",
             &format!("cyclic_mode = \"{}\"", s.cyclic_mode),
         )
-        .replace(
-            "mlockall = true",
-            &format!("mlockall = {}", s.mlockall),
-        )
+        .replace("mlockall = true", &format!("mlockall = {}", s.mlockall))
         .replace(
             "max_line_bytes = 65536",
             &format!("max_line_bytes = {}", s.max_line_bytes),
         )
-        .replace("reconnect_backoff_initial_ms = 100", "reconnect_backoff_initial_ms = 20")
-        .replace("reconnect_backoff_max_ms = 5000", "reconnect_backoff_max_ms = 200")
+        .replace(
+            "reconnect_backoff_initial_ms = 100",
+            "reconnect_backoff_initial_ms = 20",
+        )
+        .replace(
+            "reconnect_backoff_max_ms = 5000",
+            "reconnect_backoff_max_ms = 200",
+        )
         .replace("dip = \"trajectory-dip.toml\"", &table);
     let config = dir.join("gw.toml");
     std::fs::write(&config, text).expect("write configuration");
@@ -179,7 +182,8 @@ pub struct Daemon {
 }
 
 impl Daemon {
-    /// Starts `bin run --config config` and waits (10 s) for its socket.
+    /// Starts `bin run --config config` and waits (10 s) until its socket
+    /// accepts connections.
     pub fn start(bin: &Path, config: &Path, socket: &Path) -> Self {
         let log = config.with_file_name("daemon.log");
         let err = std::fs::File::create(&log).expect("log file");
@@ -200,7 +204,9 @@ impl Daemon {
             log,
         };
         let end = Instant::now() + Duration::from_secs(10);
-        while !socket.exists() {
+        // Connectable, not just present: a killed daemon leaves its socket
+        // file behind until the next one replaces it.
+        while std::os::unix::net::UnixStream::connect(socket).is_err() {
             if let Ok(Some(code)) = d.child.try_wait() {
                 panic!("the daemon exited with {code}: {}", d.log_text());
             }
