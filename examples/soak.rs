@@ -57,7 +57,9 @@ fn settings() -> Result<Settings, String> {
             "--minutes" => s.minutes = value()?.parse().map_err(|e| format!("--minutes: {e}"))?,
             "--rate" => s.rate_hz = value()?.parse().map_err(|e| format!("--rate: {e}"))?,
             "--deadline-us" => {
-                s.deadline_us = value()?.parse().map_err(|e| format!("--deadline-us: {e}"))?
+                s.deadline_us = value()?
+                    .parse()
+                    .map_err(|e| format!("--deadline-us: {e}"))?
             }
             "--bin" => s.bin = PathBuf::from(value()?),
             other => return Err(format!("unknown argument {other}")),
@@ -253,7 +255,11 @@ async fn command(c: &mut Client, tally: &Shared, method: &str, params: Value) ->
     let r = c.call(method, params).await;
     tally.lock().unwrap().commands += 1;
     if let Some(e) = r.get("error") {
-        tally.lock().unwrap().refusals.push(format!("{method}: {e}"));
+        tally
+            .lock()
+            .unwrap()
+            .refusals
+            .push(format!("{method}: {e}"));
         return None;
     }
     Some(r["result"].clone())
@@ -261,7 +267,10 @@ async fn command(c: &mut Client, tally: &Shared, method: &str, params: Value) ->
 
 /// Runs `name` to its end (or to a fault); true when it ended enabled.
 async fn run_to_end(c: &mut Client, tally: &Shared, name: &str, within: Duration) -> bool {
-    if command(c, tally, "run", json!({ "trajectory": name })).await.is_none() {
+    if command(c, tally, "run", json!({ "trajectory": name }))
+        .await
+        .is_none()
+    {
         return false;
     }
     let s = wait_state(c, within, |s| {
@@ -514,14 +523,24 @@ fn main() -> std::process::ExitCode {
     }
     println!("daemon exit after SIGTERM: {exit:?}");
     let gaps: u64 = t.telemetry.iter().map(|x| x.gaps).sum();
-    let ok = gaps == 0 && exit.is_some_and(|e| e.success()) && !t.faults.contains_key("overrun_streak");
+    let ok =
+        gaps == 0 && exit.is_some_and(|e| e.success()) && !t.faults.contains_key("overrun_streak");
     drop(t);
     sim.shutdown();
     if ok {
         std::process::ExitCode::SUCCESS
     } else {
         println!("soak: FAILED (telemetry gaps, an overrun-streak fault or an unclean exit)");
-        println!("daemon log: {}", daemon.log_text().lines().rev().take(20).collect::<Vec<_>>().join("\n"));
+        println!(
+            "daemon log: {}",
+            daemon
+                .log_text()
+                .lines()
+                .rev()
+                .take(20)
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
         std::process::ExitCode::FAILURE
     }
 }
