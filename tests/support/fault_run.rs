@@ -267,9 +267,10 @@ pub fn run(scenario: &Scenario) -> Outcome {
 pub fn print_row(scenario: &Scenario, o: &Outcome) {
     let ms = |d: Duration| format!("{:.1} ms", d.as_secs_f64() * 1e3);
     println!(
-        "FAULT-RESULT | {} | `{}` | fault | {} ({}) | axis: {} | all: {} (bound {}) | reported {} | moved {} | reset→idle→enable {} |",
+        "FAULT-RESULT | {} | `{}` | {} | {} ({}) | axis: {} | all: {} (bound {}) | reported {} | moved {} | reset→idle→enable {} |",
         scenario.name,
         scenario.inject,
+        if scenario.causes.is_empty() { "daemon gone" } else { "fault" },
         o.cause,
         o.reason,
         o.axis_safe.map_or("-".into(), ms),
