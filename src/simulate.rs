@@ -18,7 +18,8 @@ use crate::control::chattering::{self, Chattering};
 use crate::control::gains::Law;
 pub use crate::control::AxisControllers;
 use crate::control::{
-    EstimatorConfig, GainError, Output, ResistiveTerm, StateEstimator, Switching,
+    ControllerSettings, EstimatorConfig, GainError, Output, ResistiveTerm, StateEstimator,
+    Switching,
 };
 
 /// Axis names in the model's order.
@@ -94,6 +95,23 @@ impl RunOptions {
             delta_initial: 0.0,
             switching: Switching::Sign,
         }
+    }
+}
+
+impl RunOptions {
+    /// The paper's gains for the law with these options, as the daemon's
+    /// `[controller]` section would hold them.
+    pub fn controller_settings(&self) -> ControllerSettings {
+        let mut settings = ControllerSettings {
+            kind: self.law,
+            resistive_term: self.resistive_term,
+            ..ControllerSettings::default()
+        };
+        if let Some(sliding) = settings.sliding_mut(self.law) {
+            sliding.delta_initial = self.delta_initial;
+            sliding.switching = self.switching;
+        }
+        settings
     }
 }
 
@@ -229,17 +247,15 @@ pub fn run(
     };
     let mut plant = Plant::new(config, plant_options);
     let sensors = Sensors::from_config(config);
-    let mut controllers = AxisControllers::paper(
-        options.law,
+    let mut controllers = AxisControllers::from_settings(
+        &options.controller_settings(),
         plant.nominal_hcm().clone(),
         [
             plant.nominal_travel(0).clone(),
             plant.nominal_travel(1).clone(),
         ],
         config.drive.voltage_limit,
-        options.resistive_term,
     )?;
-    controllers.set_sliding_options(options.delta_initial, options.switching)?;
     let mut estimator = StateEstimator::<AXES>::new(options.estimator);
 
     let period = 1.0 / config.plant.control_rate_hz;

@@ -4,7 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use hcm_gateway::config::{Config, ConfigError, ControllerKind, CyclicMode, Gains};
+use hcm_gateway::config::{Config, ConfigError, ControllerKind, CyclicMode};
+use hcm_gateway::control::settings::{gains_from_json, gains_to_json};
 
 fn shipped() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml")
@@ -31,9 +32,14 @@ fn shipped_config_is_valid_and_has_the_papers_gains() {
     assert_eq!(c.axes.len(), 8);
     assert_eq!(c.axes[6].mvar_base(), 700);
     assert_eq!(c.controller.kind, ControllerKind::AbsmcNdo);
-    assert_eq!(c.controller.absmc_ndo.p2[4], 400.0);
-    assert_eq!(c.controller.bc.c3[0], 15.0);
-    assert_eq!(c.controller.absmc.h[5], 3.0);
+    assert_eq!(c.controller.absmc_ndo.observer.p2.0[4], 400.0);
+    assert_eq!(c.controller.bc.c3.0[0], 15.0);
+    assert_eq!(c.controller.absmc.h.0[5], 3.0);
+    // The file spells out the defaults: the same as leaving [controller] out.
+    assert_eq!(
+        c.controller,
+        hcm_gateway::config::ControllerSettings::default()
+    );
     assert_eq!(
         c.operator.socket_path,
         Path::new("/run/hcm-gateway/hcm-gateway.sock")
@@ -93,7 +99,7 @@ fn every_broken_rule_is_reported_at_once() {
         "axes[1].channel",
         "axes[1].mvar_base",
         "axes[0].max_speed",
-        "controller.absmc_ndo.lambda",
+        "controller.absmc_ndo.sliding.lambda",
         "controller.bc.c3[0]",
         "axes[4].voltage_clamp",
         "umac.address",
@@ -162,15 +168,15 @@ fn unreadable_file_is_named() {
 fn gains_from_json_are_validated_and_round_trip() {
     let c = Config::load(&shipped()).unwrap();
     let g = c.controller.gains(ControllerKind::Absmc);
-    let back = Gains::from_json(ControllerKind::Absmc, g.to_json()).unwrap();
+    let back = gains_from_json(ControllerKind::Absmc, gains_to_json(&g)).unwrap();
     assert_eq!(back, g);
-    let mut bad = g.to_json();
+    let mut bad = gains_to_json(&g);
     bad["k"][2] = serde_json::json!(0.0);
-    let e = Gains::from_json(ControllerKind::Absmc, bad).unwrap_err();
+    let e = gains_from_json(ControllerKind::Absmc, bad).unwrap_err();
     assert!(e.contains("key `k[2]`"), "{e}");
-    let mut unknown = g.to_json();
+    let mut unknown = gains_to_json(&g);
     unknown["p9"] = serde_json::json!(1.0);
-    let e = Gains::from_json(ControllerKind::Absmc, unknown).unwrap_err();
+    let e = gains_from_json(ControllerKind::Absmc, unknown).unwrap_err();
     assert!(e.contains("unknown field `p9`"), "{e}");
 }
 
@@ -202,5 +208,83 @@ fn check_config_subcommand_exit_codes() {
     assert!(
         err.contains("key `rt.priority`: must be in 1..=99, got 0"),
         "{err}"
+    );
+}
+
+/// The control options `simulate` exposes are settable under [controller],
+/// validated with the key named, and reach the controllers the daemon builds.
+#[test]
+fn controller_options_are_configured_validated_and_applied() {
+    use hcm_gateway::control::{Adaptation, AlphaDot, AxisControllers, ResistiveTerm, Switching};
+    let text = shipped_text()
+        .replace("kind = \"absmc-ndo\"", "kind = \"absmc\"")
+        .replace("resistive_term = \"damped\"", "resistive_term = \"paper\"")
+        .replace(
+            "alpha_dot = { kind = \"model\", step = 1e-5 }",
+            "alpha_dot = { kind = \"command-filter\", bandwidth = 300.0, damping = 0.9 }",
+        )
+        .replace(
+            "h = [5.0, 5.0, 5.0, 5.0, 3.0, 3.0]\ndelta_initial = 0.0\nswitching = { kind = \"sign\" }\nadaptation = { kind = \"paper\" }",
+            "h = [5.0, 5.0, 5.0, 5.0, 3.0, 3.0]\ndelta_initial = 15.0\nswitching = { kind = \"saturation\", width = 0.05 }\nadaptation = { kind = \"projection\", max = 40.0 }",
+        );
+    let c = Config::parse(&text, Path::new("t.toml")).unwrap();
+    assert_eq!(c.controller.kind, ControllerKind::Absmc);
+    let hcm = hcm_model::HcmConfig::shipped();
+    let built = AxisControllers::from_settings(
+        &c.controller,
+        hcm_model::HcmDynamics::from_config(&hcm),
+        [
+            hcm_model::TravelAxis::from_config(&hcm, 0),
+            hcm_model::TravelAxis::from_config(&hcm, 1),
+        ],
+        hcm.drive.voltage_limit,
+    )
+    .unwrap();
+    let config = built.hcm.config();
+    assert_eq!(config.resistive_term, ResistiveTerm::Paper);
+    assert!(matches!(config.alpha_dot, AlphaDot::CommandFilter { .. }));
+    let hcm_gateway::control::ControllerGains::Absmc(g) = config.gains else {
+        panic!("{:?}", config.gains)
+    };
+    assert_eq!(g.switching, Switching::Saturation { width: 0.05 });
+    assert_eq!(g.adaptation, Adaptation::Projection { max: 40.0 });
+    assert_eq!(g.delta_initial, 15.0);
+    let travel = built.travel[1].config();
+    assert_eq!(travel.resistive_term, ResistiveTerm::Paper);
+    assert_eq!(travel.gains.name(), "absmc");
+
+    // Broken options are named with their key; all at once.
+    let bad = text
+        .replace("width = 0.05", "width = -0.05")
+        .replace("bandwidth = 300.0", "bandwidth = 0.0")
+        .replace(
+            "p2 = [600.0, 600.0, 600.0, 600.0, 400.0, 400.0]",
+            "p2 = [600.0, 600.0, 600.0, 600.0, 400.0, -4.0]",
+        );
+    let e = error_of(&bad);
+    for want in [
+        "key `controller.absmc.switching.width`: must be a finite number > 0, got -0.05",
+        "key `controller.alpha_dot.bandwidth`: must be a finite number > 0, got 0",
+        "key `controller.absmc_ndo.observer.p2[5]`: gain must be a finite number > 0, got -4",
+    ] {
+        assert!(e.contains(want), "missing {want:?} in {e}");
+    }
+    let e = error_of(&text.replace("resistive_term = \"paper\"", "resistive_term = \"ohmic\""));
+    assert!(e.contains("key `controller.resistive_term`"), "{e}");
+    assert!(e.contains("unknown variant `ohmic`"), "{e}");
+    let e = error_of(&text.replace(
+        "kind = \"projection\", max",
+        "kind = \"projection\", maximum",
+    ));
+    assert!(e.contains("key `controller.absmc.adaptation`"), "{e}");
+    // Without a [controller] section: today's behaviour, the paper's gains.
+    let start = shipped_text().find("[controller]").unwrap();
+    let end = shipped_text().find("# The eight drives").unwrap();
+    let mut without = shipped_text();
+    without.replace_range(start..end, "");
+    let c = Config::parse(&without, Path::new("t.toml")).unwrap();
+    assert_eq!(
+        c.controller,
+        hcm_gateway::config::ControllerSettings::default()
     );
 }

@@ -9,9 +9,9 @@ mod common;
 use common::{TestPlant, TwoLink};
 use hcm_gateway::control::gains::{absmc_ndo_paper, ndo_paper};
 use hcm_gateway::control::{
-    Adaptation, AlphaDot, BacksteppingController, Controller, ControllerConfig, ControllerGains,
-    Desired, EstimatorConfig, NdoGains, PerJoint, ResistiveTerm, SlidingGains, StateEstimator,
-    Switching,
+    AbsmcNdoGains, Adaptation, AlphaDot, BacksteppingController, Controller, ControllerConfig,
+    ControllerGains, Desired, EstimatorConfig, NdoGains, PerJoint, ResistiveTerm, SlidingGains,
+    StateEstimator, Switching,
 };
 use hcm_model::Vector;
 
@@ -32,7 +32,7 @@ fn pick(v: &PerJoint<6>) -> PerJoint<2> {
 fn gains(switching: Switching, adaptation: Adaptation) -> ControllerGains<2> {
     let g = absmc_ndo_paper();
     let n = ndo_paper();
-    ControllerGains::AbsmcNdo {
+    ControllerGains::AbsmcNdo(AbsmcNdoGains {
         sliding: SlidingGains {
             c1: pick(&g.c1),
             c2: pick(&g.c2),
@@ -47,7 +47,7 @@ fn gains(switching: Switching, adaptation: Adaptation) -> ControllerGains<2> {
             p2: pick(&n.p2),
             p3: pick(&n.p3),
         },
-    }
+    })
 }
 
 /// Runs 4 s of a slow two-joint swing; returns the RMSE over the last 2 s.
@@ -165,7 +165,7 @@ fn the_observer_matters_on_the_arm() {
         PerJoint::splat(60.0),
     );
     let sliding = match with.gains {
-        ControllerGains::AbsmcNdo { sliding, .. } => sliding,
+        ControllerGains::AbsmcNdo(g) => g.sliding,
         _ => unreachable!(),
     };
     let without = ControllerConfig::new(ControllerGains::Absmc(sliding), PerJoint::splat(60.0));

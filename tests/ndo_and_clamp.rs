@@ -6,8 +6,8 @@ mod common;
 use common::{Pendulum, TestPlant, TwoLink};
 use hcm_gateway::control::gains::{absmc_ndo_paper, Law};
 use hcm_gateway::control::{
-    BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired, NdoGains,
-    PerJoint, SlidingGains,
+    AbsmcNdoGains, BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired,
+    NdoGains, PerJoint, SlidingGains,
 };
 use hcm_model::Vector;
 
@@ -66,13 +66,13 @@ fn hold_with_observer(p2: [f64; 2], p3: [f64; 2]) -> Vec<Sample> {
     let arm = TwoLink::new(1.0);
     let q0 = Vector::<2>::new(0.3, -0.6);
     let mut plant = TestPlant::at_rest(arm.clone(), q0, d1_step, d2_step);
-    let gains = ControllerGains::AbsmcNdo {
+    let gains = ControllerGains::AbsmcNdo(AbsmcNdoGains {
         sliding: sliding_two(),
         observer: NdoGains {
             p2: PerJoint::from_array(p2),
             p3: PerJoint::from_array(p3),
         },
-    };
+    });
     let config = ControllerConfig::new(gains, PerJoint::splat(100.0));
     let mut controller = BacksteppingController::new(arm, config).unwrap();
     let desired = Desired::hold(q0);

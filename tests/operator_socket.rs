@@ -84,7 +84,7 @@ async fn socket_is_created_with_mode_0660_and_every_method_works() {
     );
     let gains = c.ok("gains.get", json!({})).await;
     assert_eq!(gains["controller"], "absmc-ndo");
-    assert_eq!(gains["gains"]["p2"][0], 600.0);
+    assert_eq!(gains["gains"]["observer"]["p2"][0], 600.0);
     let (code, msg) = c
         .err(
             "gains.set",

@@ -7,7 +7,8 @@
 
 use std::sync::OnceLock;
 
-use hcm_gateway::config::{Config, Gains};
+use hcm_gateway::config::Config;
+use hcm_gateway::control::settings::{gains_from_json, gains_to_json};
 use hcm_gateway::operator::methods::{self, Method};
 use hcm_gateway::operator::rpc::{self, RpcError};
 use hcm_gateway::operator::{Call, Core};
@@ -88,7 +89,7 @@ pub fn handle_line(core: &mut impl Core, line: &[u8]) -> Option<String> {
 fn check_call(call: &Call) {
     match call {
         Call::GainsSet { gains } => {
-            let again = Gains::from_json(gains.kind(), gains.to_json());
+            let again = gains_from_json(gains.law(), gains_to_json(gains));
             assert_eq!(
                 again.as_ref(),
                 Ok(&**gains),

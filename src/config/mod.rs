@@ -2,7 +2,6 @@
 //! then validated as a whole. Every error names the file, the key path and the
 //! rule broken.
 
-mod gains;
 mod validate;
 
 use std::collections::BTreeMap;
@@ -11,9 +10,11 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-pub use gains::{
-    AbsmcGains, AbsmcNdoGains, BcGains, ControllerConfig, ControllerKind, Diag, Gains, JOINTS,
-};
+/// The `[controller]` section: the law, every law's gains and the options
+/// (one definition, shared with the controllers and `simulate`).
+pub use crate::control::settings::{ControllerSettings, JOINTS};
+/// The laws by the name the configuration and the operator socket use.
+pub use crate::control::Law as ControllerKind;
 pub use validate::{Violation, MAX_RATE_HZ, MIN_RATE_HZ};
 
 /// Number of servo axes the gateway drives.
@@ -67,7 +68,7 @@ pub struct Config {
     #[serde(default)]
     pub trajectories: BTreeMap<String, PathBuf>,
     #[serde(default)]
-    pub controller: ControllerConfig,
+    pub controller: ControllerSettings,
 }
 
 /// How the cyclic data travels each control cycle.

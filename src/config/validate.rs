@@ -39,10 +39,6 @@ impl Violations {
         });
     }
 
-    pub(crate) fn into_vec(self) -> Vec<Violation> {
-        self.0
-    }
-
     pub(crate) fn into_result(self, file: &Path) -> Result<(), ConfigError> {
         if self.0.is_empty() {
             Ok(())
@@ -83,7 +79,9 @@ pub(crate) fn config(c: &Config, v: &mut Violations) {
     safety(c, v);
     operator(c, v);
     trajectories(c, v);
-    c.controller.validate(v);
+    for e in c.controller.errors() {
+        v.push(format!("controller.{}", e.key), e.rule);
+    }
 }
 
 fn umac(c: &Config, v: &mut Violations) {

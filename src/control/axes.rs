@@ -3,12 +3,13 @@
 //! travel axis (axes 7, 8), stepped together on the eight-axis measurement
 //! and trajectory. Used by `simulate` and by the daemon's real-time loop.
 
-use hcm_model::{DesiredState, HcmDynamics, JointDynamics, TravelAxis, Vector, AXES};
+use hcm_model::{DesiredState, HcmDynamics, TravelAxis, Vector, AXES};
 
-use super::gains::{paper_hcm, single_joint, Law};
+use super::gains::Law;
+use super::settings::ControllerSettings;
 use super::{
-    BacksteppingController, Controller, ControllerConfig, ControllerGains, Desired, GainError,
-    Measurement, Output, PerJoint, ResistiveTerm, Switching,
+    BacksteppingController, Controller, ControllerConfig, Desired, GainError, Measurement, Output,
+    ResistiveTerm,
 };
 
 fn split_desired(all: &DesiredState) -> (Desired<6>, [Desired<1>; 2]) {
@@ -68,8 +69,20 @@ impl AxisControllers {
         })
     }
 
-    /// The paper's gains for `law` on the nominal models; the travel axes
-    /// take the sliders' gains.
+    /// The selected law of `settings` with its gains and options on the
+    /// nominal models; the travel axes take the first slider's gains.
+    pub fn from_settings(
+        settings: &ControllerSettings,
+        hcm: HcmDynamics,
+        travel: [TravelAxis; 2],
+        voltage_limit: f64,
+    ) -> Result<Self, GainError> {
+        let (six, one) = settings.configs(voltage_limit);
+        Self::new(hcm, travel, six, one)
+    }
+
+    /// The paper's gains for `law` on the nominal models, default options
+    /// but for the resistive term.
     pub fn paper(
         law: Law,
         hcm: HcmDynamics,
@@ -77,16 +90,12 @@ impl AxisControllers {
         voltage_limit: f64,
         resistive_term: ResistiveTerm,
     ) -> Result<Self, GainError> {
-        let gains = paper_hcm(law);
-        let hcm_config = ControllerConfig {
+        let settings = ControllerSettings {
+            kind: law,
             resistive_term,
-            ..ControllerConfig::new(gains, PerJoint::splat(voltage_limit))
+            ..ControllerSettings::default()
         };
-        let travel_config = ControllerConfig {
-            resistive_term,
-            ..ControllerConfig::new(single_joint(&gains, 0), PerJoint::splat(voltage_limit))
-        };
-        Self::new(hcm, travel, hcm_config, travel_config)
+        Self::from_settings(&settings, hcm, travel, voltage_limit)
     }
 
     /// Steps all three controllers; returns the eight voltages and outputs.
@@ -106,37 +115,6 @@ impl AxisControllers {
         u[6] = o7.voltage[0];
         u[7] = o8.voltage[0];
         (u, o6, [o7, o8])
-    }
-
-    /// Sets `δ̂(0)` and the switching function of the sliding laws on every
-    /// axis and restarts them (BC has neither).
-    pub fn set_sliding_options(
-        &mut self,
-        delta_initial: f64,
-        switching: Switching,
-    ) -> Result<(), GainError> {
-        fn with<D: JointDynamics<N>, const N: usize>(
-            c: &mut BacksteppingController<D, N>,
-            delta_initial: f64,
-            switching: Switching,
-        ) -> Result<(), GainError> {
-            let mut config = *c.config();
-            match &mut config.gains {
-                ControllerGains::Bc(_) => return Ok(()),
-                ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
-                    g.delta_initial = delta_initial;
-                    g.switching = switching;
-                }
-            }
-            c.set_config(config)?;
-            c.reset();
-            Ok(())
-        }
-        with(&mut self.hcm, delta_initial, switching)?;
-        for axis in &mut self.travel {
-            with(axis, delta_initial, switching)?;
-        }
-        Ok(())
     }
 
     /// Tells the controllers which voltages the DAC really produced.

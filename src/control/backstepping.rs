@@ -24,7 +24,8 @@
 use hcm_model::{JointDynamics, Matrix, Vector};
 
 use super::gains::{
-    AlphaDot, ControllerConfig, ControllerGains, GainError, ResistiveTerm, SlidingGains,
+    AbsmcNdoGains, AlphaDot, ControllerConfig, ControllerGains, GainError, ResistiveTerm,
+    SlidingGains,
 };
 use super::ndo::{Ndo, NdoSample};
 use super::sliding::{adapt, switch};
@@ -86,7 +87,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
 
     fn install_gains(&mut self) {
         match &self.config.gains {
-            ControllerGains::AbsmcNdo { observer, .. } => match &mut self.ndo {
+            ControllerGains::AbsmcNdo(AbsmcNdoGains { observer, .. }) => match &mut self.ndo {
                 Some(ndo) => {
                     ndo.mechanical.set_rate(observer.p2.0);
                     ndo.electrical.set_rate(observer.p3.0);
@@ -124,16 +125,15 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         match &self.config.gains {
             ControllerGains::Bc(_) => None,
             ControllerGains::Absmc(g) => Some(g),
-            ControllerGains::AbsmcNdo { sliding, .. } => Some(sliding),
+            ControllerGains::AbsmcNdo(g) => Some(&g.sliding),
         }
     }
 
     fn position_gains(&self) -> (&Vector<N>, &Vector<N>) {
         match &self.config.gains {
             ControllerGains::Bc(g) => (&g.c1.0, &g.c2.0),
-            ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
-                (&g.c1.0, &g.c2.0)
-            }
+            ControllerGains::Absmc(g)
+            | ControllerGains::AbsmcNdo(AbsmcNdoGains { sliding: g, .. }) => (&g.c1.0, &g.c2.0),
         }
     }
 
@@ -314,7 +314,8 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
                 let u = base + resistive(&z3) + self.inductance.component_mul(&rate);
                 (u, Vector::zeros(), None)
             }
-            ControllerGains::Absmc(g) | ControllerGains::AbsmcNdo { sliding: g, .. } => {
+            ControllerGains::Absmc(g)
+            | ControllerGains::AbsmcNdo(AbsmcNdoGains { sliding: g, .. }) => {
                 let s = g.k.0.component_mul(&z2) + z3;
                 let switching = s.map(|x| switch(g.switching, x));
                 let rate = alpha2_dot
@@ -467,7 +468,7 @@ mod tests {
         assert!(delta[0] > 0.0);
 
         let mut config = *c.config();
-        let ControllerGains::AbsmcNdo { sliding, .. } = &mut config.gains else {
+        let ControllerGains::AbsmcNdo(AbsmcNdoGains { sliding, .. }) = &mut config.gains else {
             unreachable!()
         };
         sliding.h.0[0] = -3.0;
@@ -475,7 +476,7 @@ mod tests {
         assert_eq!(c.config().gains, single_joint(&paper_hcm(Law::AbsmcNdo), 0));
 
         let mut config = *c.config();
-        let ControllerGains::AbsmcNdo { sliding, .. } = &mut config.gains else {
+        let ControllerGains::AbsmcNdo(AbsmcNdoGains { sliding, .. }) = &mut config.gains else {
             unreachable!()
         };
         sliding.h.0[0] = 6.0;

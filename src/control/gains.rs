@@ -99,6 +99,34 @@ pub enum GainError {
     },
 }
 
+impl GainError {
+    /// The key of the offending value relative to its table, e.g. `c1[3]`
+    /// or `lambda`.
+    pub fn key(&self) -> String {
+        match self {
+            Self::NotPositive { field, joint, .. } => format!("{field}[{joint}]"),
+            Self::ScalarNotPositive { field, .. } | Self::ScalarNegative { field, .. } => {
+                (*field).to_string()
+            }
+        }
+    }
+
+    /// The rule broken, with the value, for a message that names the key.
+    pub fn rule(&self) -> String {
+        match self {
+            Self::NotPositive { value, .. } => {
+                format!("gain must be a finite number > 0, got {value}")
+            }
+            Self::ScalarNotPositive { value, .. } => {
+                format!("must be a finite number > 0, got {value}")
+            }
+            Self::ScalarNegative { value, .. } => {
+                format!("must be a finite number ≥ 0, got {value}")
+            }
+        }
+    }
+}
+
 fn check_joints<const N: usize>(field: &'static str, v: &PerJoint<N>) -> Result<(), GainError> {
     match v.0.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
         Some(joint) => Err(GainError::NotPositive {
@@ -252,6 +280,24 @@ impl<const N: usize> NdoGains<N> {
     }
 }
 
+/// ABSMC+NDO gains, eq. (48): the sliding-mode law and its observer.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AbsmcNdoGains<const N: usize> {
+    /// The sliding-mode gains.
+    pub sliding: SlidingGains<N>,
+    /// The observer gains.
+    pub observer: NdoGains<N>,
+}
+
+impl<const N: usize> AbsmcNdoGains<N> {
+    /// Checks every gain.
+    pub fn validate(&self) -> Result<(), GainError> {
+        self.sliding.validate()?;
+        self.observer.validate()
+    }
+}
+
 /// Which law runs, with its gains.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "law", rename_all = "kebab-case", deny_unknown_fields)]
@@ -261,12 +307,7 @@ pub enum ControllerGains<const N: usize> {
     /// Adaptive backstepping sliding mode, no observer.
     Absmc(SlidingGains<N>),
     /// Adaptive backstepping sliding mode with the disturbance observer.
-    AbsmcNdo {
-        /// The sliding-mode gains.
-        sliding: SlidingGains<N>,
-        /// The observer gains.
-        observer: NdoGains<N>,
-    },
+    AbsmcNdo(AbsmcNdoGains<N>),
 }
 
 impl<const N: usize> ControllerGains<N> {
@@ -275,20 +316,22 @@ impl<const N: usize> ControllerGains<N> {
         match self {
             Self::Bc(g) => g.validate(),
             Self::Absmc(g) => g.validate(),
-            Self::AbsmcNdo { sliding, observer } => {
-                sliding.validate()?;
-                observer.validate()
-            }
+            Self::AbsmcNdo(g) => g.validate(),
+        }
+    }
+
+    /// Which law these gains are for.
+    pub fn law(&self) -> Law {
+        match self {
+            Self::Bc(_) => Law::Bc,
+            Self::Absmc(_) => Law::Absmc,
+            Self::AbsmcNdo(_) => Law::AbsmcNdo,
         }
     }
 
     /// The law's short name: `bc`, `absmc` or `absmc-ndo`.
     pub fn name(&self) -> &'static str {
-        match self {
-            Self::Bc(_) => "bc",
-            Self::Absmc(_) => "absmc",
-            Self::AbsmcNdo { .. } => "absmc-ndo",
-        }
+        self.law().name()
     }
 }
 
@@ -310,6 +353,19 @@ pub enum AlphaDot {
         /// Damping ratio.
         damping: f64,
     },
+}
+
+impl AlphaDot {
+    /// Checks the step, or the filter's bandwidth and damping.
+    pub fn validate(&self) -> Result<(), GainError> {
+        match *self {
+            Self::Model { step } => check_positive("alpha_dot.step", step),
+            Self::CommandFilter { bandwidth, damping } => {
+                check_positive("alpha_dot.bandwidth", bandwidth)?;
+                check_positive("alpha_dot.damping", damping)
+            }
+        }
+    }
 }
 
 impl Default for AlphaDot {
@@ -376,13 +432,7 @@ impl<const N: usize> ControllerConfig<N> {
     pub fn validate(&self) -> Result<(), GainError> {
         self.gains.validate()?;
         check_joints("voltage_limit", &self.voltage_limit)?;
-        match self.alpha_dot {
-            AlphaDot::Model { step } => check_positive("alpha_dot.step", step),
-            AlphaDot::CommandFilter { bandwidth, damping } => {
-                check_positive("alpha_dot.bandwidth", bandwidth)?;
-                check_positive("alpha_dot.damping", damping)
-            }
-        }
+        self.alpha_dot.validate()
     }
 }
 
@@ -441,10 +491,10 @@ pub fn paper_hcm(law: Law) -> ControllerGains<6> {
     match law {
         Law::Bc => ControllerGains::Bc(bc_paper()),
         Law::Absmc => ControllerGains::Absmc(absmc_paper()),
-        Law::AbsmcNdo => ControllerGains::AbsmcNdo {
+        Law::AbsmcNdo => ControllerGains::AbsmcNdo(AbsmcNdoGains {
             sliding: absmc_ndo_paper(),
             observer: ndo_paper(),
-        },
+        }),
     }
 }
 
@@ -469,16 +519,13 @@ pub fn single_joint(gains: &ControllerGains<6>, index: usize) -> ControllerGains
             c3: one(&g.c3),
         }),
         ControllerGains::Absmc(g) => ControllerGains::Absmc(sliding(g)),
-        ControllerGains::AbsmcNdo {
-            sliding: s,
-            observer,
-        } => ControllerGains::AbsmcNdo {
-            sliding: sliding(s),
+        ControllerGains::AbsmcNdo(g) => ControllerGains::AbsmcNdo(AbsmcNdoGains {
+            sliding: sliding(&g.sliding),
             observer: NdoGains {
-                p2: one(&observer.p2),
-                p3: one(&observer.p3),
+                p2: one(&g.observer.p2),
+                p3: one(&g.observer.p3),
             },
-        },
+        }),
     }
 }
 
@@ -495,6 +542,23 @@ pub enum Law {
 }
 
 impl Law {
+    /// Every law, in the order they are documented (the proposed one first).
+    pub const ALL: [Law; 3] = [Self::AbsmcNdo, Self::Absmc, Self::Bc];
+
+    /// Parses the configuration / operator name (`bc`, `absmc`, `absmc-ndo`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|law| law.name() == name)
+    }
+
+    /// The key of this law's gains in the `[controller]` section.
+    pub fn table(self) -> &'static str {
+        match self {
+            Self::Bc => "bc",
+            Self::Absmc => "absmc",
+            Self::AbsmcNdo => "absmc_ndo",
+        }
+    }
+
     /// The law's short name.
     pub fn name(self) -> &'static str {
         match self {
@@ -511,6 +575,12 @@ impl Law {
             Self::Absmc => "ABSMC",
             Self::AbsmcNdo => "ABSMC+NDO",
         }
+    }
+}
+
+impl fmt::Display for Law {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
     }
 }
 

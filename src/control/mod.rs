@@ -13,16 +13,18 @@ pub mod chattering;
 pub mod estimator;
 pub mod gains;
 pub mod ndo;
+pub mod settings;
 pub mod sliding;
 
 pub use axes::AxisControllers;
 pub use backstepping::BacksteppingController;
 pub use estimator::{EstimatorConfig, StateEstimator};
 pub use gains::{
-    Adaptation, AlphaDot, BcGains, ControllerConfig, ControllerGains, GainError, NdoGains,
-    PerJoint, ResistiveTerm, SlidingGains, Switching,
+    AbsmcNdoGains, Adaptation, AlphaDot, BcGains, ControllerConfig, ControllerGains, GainError,
+    Law, NdoGains, PerJoint, ResistiveTerm, SlidingGains, Switching,
 };
 pub use ndo::Ndo;
+pub use settings::ControllerSettings;
 
 use hcm_model::Vector;
 

@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 
 use super::cycle::{Ack, LoopCommand, LoopController, LoopState, RAW_COMMAND};
-use crate::config::{Config, ControllerConfig};
+use crate::config::{Config, ControllerSettings};
+use crate::control::settings::gains_to_json;
 use crate::operator::{Call, CallError, Core};
 use crate::rt::LoopSnapshot;
 use crate::safety::{Event, Refusal, State};
@@ -19,7 +20,7 @@ const ACK_TIMEOUT: Duration = Duration::from_secs(2);
 /// Builds a controller for a controller configuration (law and gains),
 /// off the real-time thread.
 pub type ControllerFactory =
-    Box<dyn Fn(&ControllerConfig) -> Result<Box<dyn LoopController>, String> + Send>;
+    Box<dyn Fn(&ControllerSettings) -> Result<Box<dyn LoopController>, String> + Send>;
 
 /// The factory and the rings that hand its controllers to the loop.
 struct Swapper {
@@ -34,7 +35,7 @@ pub struct LoopCore {
     acks: rtrb::Consumer<Ack>,
     snapshot: triple_buffer::Output<LoopSnapshot<LoopState>>,
     trajectories: Vec<String>,
-    controller: ControllerConfig,
+    controller: ControllerSettings,
     next_id: u64,
     swapper: Option<Swapper>,
 }
@@ -73,7 +74,7 @@ impl LoopCore {
 
     /// Builds the controller for `next` and hands it to the loop; on
     /// success `next` becomes the active configuration.
-    fn apply(&mut self, next: ControllerConfig, gains_only: bool) -> Result<(), CallError> {
+    fn apply(&mut self, next: ControllerSettings, gains_only: bool) -> Result<(), CallError> {
         let Some(s) = self.swapper.as_mut() else {
             self.controller = next;
             return Ok(());
@@ -194,7 +195,7 @@ impl Core for LoopCore {
             Call::GainsGet { controller } => {
                 let kind = controller.unwrap_or(self.controller.kind);
                 Ok(
-                    json!({ "controller": kind.name(), "gains": self.controller.gains(kind).to_json() }),
+                    json!({ "controller": kind.name(), "gains": gains_to_json(&self.controller.gains(kind)) }),
                 )
             }
             Call::GainsSet { gains } => {
@@ -203,13 +204,13 @@ impl Core for LoopCore {
                 }
                 let mut next = self.controller.clone();
                 next.set_gains(*gains);
-                if gains.kind() == self.controller.kind {
+                if gains.law() == self.controller.kind {
                     self.apply(next, true)?;
                 } else {
                     // Another law's gains: used when that law is selected.
                     self.controller = next;
                 }
-                Ok(json!({ "controller": gains.kind().name(), "gains": gains.to_json() }))
+                Ok(json!({ "controller": gains.name(), "gains": gains_to_json(&gains) }))
             }
             Call::Stats => Ok(serde_json::to_value(self.latest().timing).unwrap_or(Value::Null)),
             Call::PmacCommand { command } => {

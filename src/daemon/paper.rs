@@ -7,43 +7,9 @@
 use hcm_model::{DesiredState, HcmConfig, HcmDynamics, TravelAxis, Vector, AXES};
 
 use super::cycle::{LoopController, Measured, Reference, Trajectory};
-use crate::config::{ControllerConfig as GainsConfig, Gains};
-use crate::control::gains::single_joint;
 use crate::control::{
-    AxisControllers, BcGains, Controller, ControllerConfig, ControllerGains, EstimatorConfig,
-    GainError, NdoGains, PerJoint, SlidingGains, StateEstimator,
+    AxisControllers, Controller, ControllerSettings, EstimatorConfig, GainError, StateEstimator,
 };
-
-/// The configuration's gains as the controllers' type (paper options:
-/// sign switching, the paper's adaptation law, δ̂ from zero).
-pub fn controller_gains(gains: &Gains) -> ControllerGains<6> {
-    let j = PerJoint::from_array;
-    let sliding = |c1, c2, k, h, lambda| SlidingGains {
-        c1: j(c1),
-        c2: j(c2),
-        k: j(k),
-        h: j(h),
-        lambda,
-        delta_initial: 0.0,
-        switching: Default::default(),
-        adaptation: Default::default(),
-    };
-    match gains {
-        Gains::Bc(g) => ControllerGains::Bc(BcGains {
-            c1: j(g.c1),
-            c2: j(g.c2),
-            c3: j(g.c3),
-        }),
-        Gains::Absmc(g) => ControllerGains::Absmc(sliding(g.c1, g.c2, g.k, g.h, g.lambda)),
-        Gains::AbsmcNdo(g) => ControllerGains::AbsmcNdo {
-            sliding: sliding(g.c1, g.c2, g.k, g.h, g.lambda),
-            observer: NdoGains {
-                p2: j(g.p2),
-                p3: j(g.p3),
-            },
-        },
-    }
-}
 
 /// ABSMC+NDO (or ABSMC, BC) on axes 1–6 and the travel law on 7–8.
 pub struct PaperController {
@@ -56,19 +22,17 @@ pub struct PaperController {
 }
 
 impl PaperController {
-    /// The selected controller with its configured gains on the nominal
-    /// model of `hcm`; the travel axes take the first slider's gains.
-    pub fn new(config: &GainsConfig, hcm: &HcmConfig) -> Result<Self, GainError> {
-        let gains = controller_gains(&config.gains(config.kind));
-        let limit = hcm.drive.voltage_limit;
-        let controllers = AxisControllers::new(
+    /// The selected controller with its configured gains and options on the
+    /// nominal model of `hcm`; the travel axes take the first slider's gains.
+    pub fn new(settings: &ControllerSettings, hcm: &HcmConfig) -> Result<Self, GainError> {
+        let controllers = AxisControllers::from_settings(
+            settings,
             HcmDynamics::from_config(hcm),
             [
                 TravelAxis::from_config(hcm, 0),
                 TravelAxis::from_config(hcm, 1),
             ],
-            ControllerConfig::new(gains, PerJoint::splat(limit)),
-            ControllerConfig::new(single_joint(&gains, 0), PerJoint::splat(limit)),
+            hcm.drive.voltage_limit,
         )?;
         let m = &hcm.motors;
         let full = [

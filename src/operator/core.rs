@@ -6,7 +6,8 @@ use serde_json::Value;
 use tokio::sync::{mpsc, oneshot};
 
 use super::rpc::{self, RpcError};
-use crate::config::{ControllerKind, Gains};
+use crate::config::{ControllerKind, JOINTS};
+use crate::control::ControllerGains;
 use crate::safety::State;
 
 /// One operator request, parsed and validated.
@@ -29,7 +30,7 @@ pub enum Call {
         controller: Option<ControllerKind>,
     },
     GainsSet {
-        gains: Box<Gains>,
+        gains: Box<ControllerGains<JOINTS>>,
     },
     Stats,
     PmacCommand {

@@ -7,7 +7,8 @@ use serde_json::{Map, Value};
 
 use super::core::Call;
 use super::rpc::{RpcError, METHOD_NOT_FOUND};
-use crate::config::{ControllerKind, Gains};
+use crate::config::ControllerKind;
+use crate::control::settings::gains_from_json;
 
 /// Longest raw command passed to the UMAC (its command line buffer).
 pub const MAX_PMAC_COMMAND: usize = 255;
@@ -142,7 +143,7 @@ pub fn parse(method: &str, p: Map<String, Value>) -> Result<Method, RpcError> {
         }
         "gains.set" => {
             let GainsSetParams { controller, gains } = params(method, p)?;
-            let gains = Gains::from_json(controller, gains).map_err(|e| {
+            let gains = gains_from_json(controller, gains).map_err(|e| {
                 RpcError::invalid_params(format!("invalid gains for {controller}: {e}"))
             })?;
             Ok(Method::Core(Call::GainsSet {

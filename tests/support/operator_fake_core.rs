@@ -4,7 +4,8 @@
 
 use std::time::Instant;
 
-use hcm_gateway::config::{Config, ControllerConfig};
+use hcm_gateway::config::{Config, ControllerSettings};
+use hcm_gateway::control::settings::gains_to_json;
 use hcm_gateway::operator::{Call, CallError, Core, TelemetryFrame};
 use hcm_gateway::rt::TimingSummary;
 use hcm_gateway::safety::{Event, Safety, SafetyParams};
@@ -12,7 +13,7 @@ use serde_json::{json, Value};
 
 pub struct FakeCore {
     pub safety: Safety,
-    pub controller: ControllerConfig,
+    pub controller: ControllerSettings,
     pub trajectories: Vec<String>,
     pub trajectory: Option<String>,
     start: Instant,
@@ -91,7 +92,7 @@ impl Core for FakeCore {
             Call::GainsGet { controller } => {
                 let kind = controller.unwrap_or(self.controller.kind);
                 Ok(
-                    json!({ "controller": kind.name(), "gains": self.controller.gains(kind).to_json() }),
+                    json!({ "controller": kind.name(), "gains": gains_to_json(&self.controller.gains(kind)) }),
                 )
             }
             Call::GainsSet { gains } => {
@@ -99,7 +100,7 @@ impl Core for FakeCore {
                     .may_change_gains()
                     .map_err(|r| CallError::refused(state, &r))?;
                 self.controller.set_gains(*gains);
-                Ok(json!({ "controller": gains.kind().name(), "gains": gains.to_json() }))
+                Ok(json!({ "controller": gains.name(), "gains": gains_to_json(&gains) }))
             }
             Call::Stats => Ok(serde_json::to_value(TimingSummary::default()).unwrap()),
             Call::PmacCommand { command } => {
