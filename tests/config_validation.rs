@@ -288,3 +288,142 @@ fn controller_options_are_configured_validated_and_applied() {
         hcm_gateway::config::ControllerSettings::default()
     );
 }
+
+/// The encoder scaling is the mechanism's unless an axis says otherwise, and
+/// an explicit value that disagrees with the mechanism is refused.
+#[test]
+fn encoder_scaling_comes_from_the_mechanism_and_is_checked() {
+    let c = Config::load(&shipped()).unwrap();
+    assert!(c.axes.iter().all(|a| a.counts_per_unit.is_none()));
+    let want = [
+        13_107_200.0,
+        13_107_200.0,
+        13_107_200.0,
+        13_107_200.0,
+        417_215.13,
+        417_215.13,
+        6_953_585.57,
+        6_953_585.57,
+    ];
+    for (axis, want) in want.iter().enumerate() {
+        let got = c.counts_per_unit(axis);
+        assert!((got - want).abs() < 0.1, "axis {axis}: {got} vs {want}");
+    }
+    // A hand-written value that agrees (to its rounding), either direction.
+    let explicit = |text: &str, axis: &str, counts: &str| {
+        text.replacen(
+            &format!("name = \"{axis}\"\n"),
+            &format!("name = \"{axis}\"\ncounts_per_unit = {counts}\n"),
+            1,
+        )
+    };
+    let ok = explicit(&shipped_text(), "phi1", "417215.1");
+    let ok = explicit(&ok, "l2", "-13107200.0");
+    let c = Config::parse(&ok, Path::new("t.toml")).unwrap();
+    assert_eq!(c.counts_per_unit(4), 417215.1);
+    assert_eq!(c.counts_per_unit(1), -13107200.0);
+    // One that does not.
+    let e = error_of(&explicit(&shipped_text(), "travel2", "6900000.0"));
+    assert!(e.contains("key `axes[7].counts_per_unit`: 6900000 counts per unit disagrees with the mechanism (the shipped config/hcm.toml: motors.travel.encoder_counts_per_rev 131072 × motors.travel.n 333.3"), "{e}");
+    assert!(e.contains("leave counts_per_unit out"), "{e}");
+    let e = error_of(&explicit(&shipped_text(), "l1", "0.0"));
+    assert!(
+        e.contains("key `axes[0].counts_per_unit`: must be a finite, non-zero number, got 0"),
+        "{e}"
+    );
+}
+
+/// `[model] mechanism` names the machine's parameter file, relative to the
+/// configuration; it is read and validated, and the scaling follows it.
+#[test]
+fn the_mechanism_file_is_loaded_relative_to_the_configuration() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("trajectory-dip.toml"), "").unwrap();
+    let gw = dir.path().join("gw.toml");
+    let with_mechanism = |text: &str, file: &str| {
+        text.replace(
+            "# mechanism = \"hcm.toml\"",
+            &format!("mechanism = \"{file}\""),
+        )
+    };
+    let hcm =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm.toml"))
+            .unwrap();
+    // A machine whose slider encoders have 16 bits instead of 17.
+    let machine = hcm.replacen(
+        "encoder_counts_per_rev = 131072     # 17-bit motor encoder (added)",
+        "encoder_counts_per_rev = 65536",
+        1,
+    );
+    assert_ne!(machine, hcm);
+    std::fs::create_dir(dir.path().join("machine")).unwrap();
+    std::fs::write(dir.path().join("machine/hcm.toml"), &machine).unwrap();
+    std::fs::write(&gw, with_mechanism(&shipped_text(), "machine/hcm.toml")).unwrap();
+    let c = Config::load(&gw).unwrap();
+    assert_eq!(
+        c.model.mechanism.as_deref(),
+        Some(dir.path().join("machine/hcm.toml").as_path())
+    );
+    assert_eq!(c.mechanism().motors.slider.encoder_counts_per_rev, 65536.0);
+    assert!((c.counts_per_unit(0) - 6_553_600.0).abs() < 1e-6);
+    assert!((c.counts_per_unit(4) - 417_215.13).abs() < 0.1);
+
+    // The shipped scaling now disagrees, and the error names the file.
+    let text = with_mechanism(&shipped_text(), "machine/hcm.toml").replacen(
+        "name = \"l3\"\n",
+        "name = \"l3\"\ncounts_per_unit = 13107200.0\n",
+        1,
+    );
+    std::fs::write(&gw, text).unwrap();
+    let e = Config::load(&gw).unwrap_err().to_string();
+    assert!(
+        e.contains("key `axes[2].counts_per_unit`: 13107200 counts per unit disagrees"),
+        "{e}"
+    );
+    assert!(
+        e.contains("machine/hcm.toml: motors.slider.encoder_counts_per_rev 65536"),
+        "{e}"
+    );
+
+    // A missing file, and an invalid one (its own file and key named).
+    std::fs::write(&gw, with_mechanism(&shipped_text(), "nope.toml")).unwrap();
+    let e = Config::load(&gw).unwrap_err().to_string();
+    assert!(e.contains("key `model.mechanism`: file"), "{e}");
+    assert!(e.contains("nope.toml does not exist"), "{e}");
+    let broken = hcm.replacen("kt = 0.562", "kt = -0.562", 1);
+    std::fs::write(dir.path().join("broken.toml"), broken).unwrap();
+    std::fs::write(&gw, with_mechanism(&shipped_text(), "broken.toml")).unwrap();
+    let e = Config::load(&gw).unwrap_err().to_string();
+    assert!(
+        e.starts_with(&format!("{}: 1 invalid setting(s)", gw.display())),
+        "{e}"
+    );
+    assert!(
+        e.contains("key `model.mechanism`: invalid mechanism: "),
+        "{e}"
+    );
+    assert!(e.contains("broken.toml: key `motors.slider.kt`"), "{e}");
+    let unknown = with_mechanism(&shipped_text(), "hcm.toml").replacen(
+        "\n[model]\n",
+        "\n[model]\nmechanisms = 1\n",
+        1,
+    );
+    let e = error_of(&unknown);
+    assert!(e.contains("key `model.mechanisms`: unknown field"), "{e}");
+    // Text parsed without the file system cannot stand in for the file.
+    let e = error_of(&with_mechanism(&shipped_text(), "machine/hcm.toml"));
+    assert!(
+        e.contains("key `model.mechanism`: the mechanism file was not read"),
+        "{e}"
+    );
+
+    // check-config reports it the same way.
+    let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+        .arg("check-config")
+        .arg(&gw)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("broken.toml: key `motors.slider.kt`"), "{err}");
+}

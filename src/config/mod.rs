@@ -6,8 +6,10 @@ mod validate;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::time::Duration;
 
+use hcm_model::{HcmConfig, Sensors};
 use serde::{Deserialize, Serialize};
 
 /// The `[controller]` section: the law, every law's gains and the options
@@ -69,6 +71,29 @@ pub struct Config {
     pub trajectories: BTreeMap<String, PathBuf>,
     #[serde(default)]
     pub controller: ControllerSettings,
+    #[serde(default)]
+    pub model: ModelConfig,
+    /// The mechanism read from `model.mechanism` by [`Config::load`].
+    #[serde(skip)]
+    loaded_mechanism: Option<HcmConfig>,
+}
+
+/// The `[model]` section: the mechanism the controllers, the trajectories
+/// and the encoder scaling are computed from.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// The mechanism parameter file (`hcm-model` format, like
+    /// `config/hcm.toml`), relative to the configuration's directory;
+    /// absent: the shipped `config/hcm.toml` (embedded at build time).
+    #[serde(default)]
+    pub mechanism: Option<PathBuf>,
+}
+
+/// The shipped mechanism, parsed once.
+fn shipped_mechanism() -> &'static HcmConfig {
+    static SHIPPED: OnceLock<HcmConfig> = OnceLock::new();
+    SHIPPED.get_or_init(HcmConfig::shipped)
 }
 
 /// How the cyclic data travels each control cycle.
@@ -203,7 +228,10 @@ pub struct AxisConfig {
     #[serde(default)]
     pub mvar_base: Option<u32>,
     /// Encoder counts per unit (m or rad); negative reverses the direction.
-    pub counts_per_unit: f64,
+    /// Absent: derived from the mechanism (the motor's encoder counts per
+    /// revolution × its gear ratio `n` / 2π); present: checked against it.
+    #[serde(default)]
+    pub counts_per_unit: Option<f64>,
     pub position_min: f64,
     pub position_max: f64,
     /// Physical speed limit, units/s.
@@ -268,16 +296,21 @@ impl Default for OperatorConfig {
 }
 
 impl Config {
-    /// Reads, parses and validates a configuration file. Trajectory paths are
-    /// resolved against the file's directory and must exist.
+    /// Reads, parses and validates a configuration file. Trajectory and
+    /// mechanism paths are resolved against the file's directory and must
+    /// exist; the mechanism file is read and validated.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
             file: path.to_path_buf(),
             source,
         })?;
-        let mut config = Self::parse(&text, path)?;
+        let mut config = Self::deserialize(&text, path)?;
         let base = path.parent().unwrap_or(Path::new("."));
-        for file in config.trajectories.values_mut() {
+        for file in config
+            .trajectories
+            .values_mut()
+            .chain(config.model.mechanism.as_mut())
+        {
             if file.is_relative() {
                 *file = base.join(&*file);
             }
@@ -291,34 +324,50 @@ impl Config {
                 );
             }
         }
+        if let Some(file) = &config.model.mechanism {
+            if !file.is_file() {
+                violations.push(
+                    "model.mechanism",
+                    format!("file {} does not exist", file.display()),
+                );
+            } else {
+                match HcmConfig::from_file(file) {
+                    Ok(mechanism) => config.loaded_mechanism = Some(mechanism),
+                    Err(e) => violations.push("model.mechanism", format!("invalid mechanism: {e}")),
+                }
+            }
+        }
+        validate::config(&config, &mut violations);
         violations.into_result(path)?;
         Ok(config)
     }
 
     /// Parses and validates configuration text; `file` names it in errors.
-    /// Does not touch the file system.
+    /// Does not touch the file system: a `model.mechanism` file is not read
+    /// (validation then says so; use [`Config::load`]).
     pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
-        let de = toml::Deserializer::parse(text).map_err(|e| syntax(text, file, &e))?;
-        let config: Config = serde_path_to_error::deserialize(de).map_err(|e| {
-            let key = e.path().to_string();
-            let inner = e.into_inner();
-            if key == "." {
-                // An error at the top level, e.g. a missing required section.
-                ConfigError::Schema {
-                    file: file.to_path_buf(),
-                    key: "(top level)".into(),
-                    message: inner.message().to_string(),
-                }
-            } else {
-                ConfigError::Schema {
-                    file: file.to_path_buf(),
-                    key,
-                    message: inner.message().to_string(),
-                }
-            }
-        })?;
+        let config = Self::deserialize(text, file)?;
         config.validate(file)?;
         Ok(config)
+    }
+
+    /// Syntax and schema only.
+    fn deserialize(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let de = toml::Deserializer::parse(text).map_err(|e| syntax(text, file, &e))?;
+        serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            let inner = e.into_inner();
+            ConfigError::Schema {
+                file: file.to_path_buf(),
+                // "." is an error at the top level, e.g. a missing section.
+                key: if key == "." {
+                    "(top level)".into()
+                } else {
+                    key
+                },
+                message: inner.message().to_string(),
+            }
+        })
     }
 
     /// Checks every rule and reports every broken one.
@@ -331,6 +380,38 @@ impl Config {
     /// The control period.
     pub fn period(&self) -> Duration {
         self.rt.period()
+    }
+
+    /// The mechanism: the `model.mechanism` file as loaded, or the shipped one.
+    pub fn mechanism(&self) -> &HcmConfig {
+        self.loaded_mechanism
+            .as_ref()
+            .unwrap_or_else(|| shipped_mechanism())
+    }
+
+    /// Whether `model.mechanism` names a file that was not read (a
+    /// configuration from [`Config::parse`]).
+    pub(crate) fn mechanism_missing(&self) -> bool {
+        self.model.mechanism.is_some() && self.loaded_mechanism.is_none()
+    }
+
+    /// Encoder counts per unit that the mechanism implies for axis `axis`
+    /// (0-based): counts per motor revolution × gear ratio `n` / 2π.
+    pub fn mechanism_counts_per_unit(&self, axis: usize) -> f64 {
+        Sensors::from_config(self.mechanism())
+            .counts_per_unit
+            .get(axis)
+            .copied()
+            .unwrap_or(f64::NAN)
+    }
+
+    /// Encoder counts per unit of axis `axis` (0-based): the configured
+    /// value, else the mechanism's.
+    pub fn counts_per_unit(&self, axis: usize) -> f64 {
+        match self.axes.get(axis).and_then(|a| a.counts_per_unit) {
+            Some(c) => c,
+            None => self.mechanism_counts_per_unit(axis),
+        }
     }
 
     /// Names of the configured trajectories, sorted.

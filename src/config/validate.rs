@@ -17,6 +17,9 @@ const MAX_SOCKET_PATH: usize = 107;
 const MAX_MVAR_BASE: u32 = 8100;
 /// The DAC range.
 const MAX_VOLTS: f64 = 10.0;
+/// Relative difference allowed between an explicit `counts_per_unit` and the
+/// mechanism's (rounding of a hand-written value).
+const COUNTS_TOLERANCE: f64 = 1e-5;
 
 /// One broken rule.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -50,6 +53,10 @@ impl Violations {
         }
     }
 
+    fn has(&self, key: &str) -> bool {
+        self.0.iter().any(|v| v.key == key)
+    }
+
     fn range<T: PartialOrd + std::fmt::Display>(&mut self, key: &str, v: T, lo: T, hi: T) {
         if !(v >= lo && v <= hi) {
             self.push(key, format!("must be in {lo}..={hi}, got {v}"));
@@ -73,6 +80,7 @@ pub(crate) fn list(violations: &[Violation]) -> String {
 }
 
 pub(crate) fn config(c: &Config, v: &mut Violations) {
+    model(c, v);
     umac(c, v);
     rt(c, v);
     axes(c, v);
@@ -209,14 +217,8 @@ fn axes(c: &Config, v: &mut Violations) {
                 format!("M{base}..M{} are already used by axes[{first}]", base + 99),
             );
         }
-        if !(a.counts_per_unit.is_finite() && a.counts_per_unit != 0.0) {
-            v.push(
-                key("counts_per_unit"),
-                format!(
-                    "must be a finite, non-zero number, got {}",
-                    a.counts_per_unit
-                ),
-            );
+        if let Some(counts) = a.counts_per_unit {
+            counts_per_unit(c, i, counts, v);
         }
         if !(a.position_min.is_finite() && a.position_max.is_finite())
             || a.position_min >= a.position_max
@@ -251,7 +253,7 @@ fn axes(c: &Config, v: &mut Violations) {
         // The encoder must resolve a step at full speed: at least one count
         // per cycle, and a 24-bit counter must not wrap more than half a turn
         // in one cycle (the unwrap would be ambiguous).
-        let counts_per_cycle = (a.max_speed * period * a.counts_per_unit).abs();
+        let counts_per_cycle = (a.max_speed * period * c.counts_per_unit(i)).abs();
         if counts_per_cycle.is_finite() && counts_per_cycle >= f64::from(1u32 << 22) {
             v.push(
                 key("max_speed"),
@@ -261,6 +263,51 @@ fn axes(c: &Config, v: &mut Violations) {
                 ),
             );
         }
+    }
+}
+
+fn model(c: &Config, v: &mut Violations) {
+    if c.mechanism_missing() && !v.has("model.mechanism") {
+        v.push(
+            "model.mechanism",
+            "the mechanism file was not read (text parsed without the file system); load the configuration from its file",
+        );
+    }
+}
+
+/// An explicit encoder scaling must be usable and agree with the mechanism
+/// the controllers are built on (a mismatch scales every position wrongly).
+fn counts_per_unit(c: &Config, axis: usize, counts: f64, v: &mut Violations) {
+    let key = format!("axes[{axis}].counts_per_unit");
+    if !(counts.is_finite() && counts != 0.0) {
+        v.push(
+            key,
+            format!("must be a finite, non-zero number, got {counts}"),
+        );
+        return;
+    }
+    if c.mechanism_missing() {
+        return;
+    }
+    let derived = c.mechanism_counts_per_unit(axis);
+    if ((counts.abs() - derived) / derived).abs() > COUNTS_TOLERANCE {
+        let motor = match axis {
+            0..=3 => "slider",
+            4 | 5 => "wheel",
+            _ => "travel",
+        };
+        let m = c.mechanism().axis_motor(axis);
+        let file = match &c.model.mechanism {
+            Some(f) => f.display().to_string(),
+            None => "the shipped config/hcm.toml".into(),
+        };
+        v.push(
+            key,
+            format!(
+                "{counts} counts per unit disagrees with the mechanism ({file}: motors.{motor}.encoder_counts_per_rev {} × motors.{motor}.n {} / 2π = {derived:.1}); leave counts_per_unit out to use the mechanism's value, or correct the mechanism file",
+                m.encoder_counts_per_rev, m.n
+            ),
+        );
     }
 }
 

@@ -214,10 +214,7 @@ impl GatewayCycle {
         acks: rtrb::Producer<Ack>,
         swap: ControllerSwap,
     ) -> Self {
-        let mut counts_per_unit = [1.0; AXES];
-        for (c, axis) in counts_per_unit.iter_mut().zip(&config.axes) {
-            *c = axis.counts_per_unit;
-        }
+        let counts_per_unit = std::array::from_fn(|axis| config.counts_per_unit(axis));
         let rate = f64::from(config.rt.rate_hz);
         Self {
             port,

@@ -75,7 +75,7 @@ fn load(args: &RunArgs) -> Result<Config, RunError> {
 
 fn start_and_serve(args: RunArgs) -> Result<(), RunError> {
     let config = load(&args)?;
-    let hcm = hcm_model::HcmConfig::shipped();
+    let hcm = config.mechanism().clone();
     let mut trajectories: Vec<Box<dyn Trajectory>> = Vec::new();
     for (name, file) in &config.trajectories {
         let t = hcm_model::Trajectory::from_file(file, &hcm)
