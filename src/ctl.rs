@@ -44,6 +44,8 @@ pub enum CtlMethod {
     Enable,
     /// Turn the amplifiers off (not while a trajectory runs).
     Disable,
+    /// Move from the held position to a trajectory's start (then `run` it).
+    Approach { trajectory: String },
     /// Run a trajectory named in the configuration.
     Run { trajectory: String },
     /// Controlled stop: decelerate to rest, keep holding.
@@ -123,6 +125,7 @@ fn request(args: &CtlArgs) -> Result<(String, Value), String> {
         CtlMethod::Reset => ("reset", json!({})),
         CtlMethod::Stats => ("stats", json!({})),
         CtlMethod::Run { trajectory } => ("run", json!({ "trajectory": trajectory })),
+        CtlMethod::Approach { trajectory } => ("approach", json!({ "trajectory": trajectory })),
         CtlMethod::ControllerSet { controller } => {
             ("controller.set", json!({ "controller": controller }))
         }

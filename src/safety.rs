@@ -278,6 +278,14 @@ pub enum Refusal {
         distance: f64,
         limit: f64,
     },
+    /// The trajectory starts outside this axis's configured travel
+    /// (`approach` would drive it there).
+    StartOutsideTravel {
+        axis: usize,
+        position: f64,
+        min: f64,
+        max: f64,
+    },
 }
 
 impl fmt::Display for Refusal {
@@ -309,7 +317,17 @@ impl fmt::Display for Refusal {
                 limit,
             } => write!(
                 f,
-                "the trajectory starts {distance:.6} from axis {}'s position, beyond its following-error limit {limit}; bring the axis to the start first",
+                "the trajectory starts {distance:.6} from axis {}'s position, beyond its following-error limit {limit}; send `approach` with this trajectory first",
+                axis + 1
+            ),
+            Self::StartOutsideTravel {
+                axis,
+                position,
+                min,
+                max,
+            } => write!(
+                f,
+                "the trajectory starts at {position:.6} on axis {}, outside its travel [{min}, {max}] (axes[{axis}].position_min/max)",
                 axis + 1
             ),
         }

@@ -80,8 +80,8 @@ fn every_broken_rule_is_reported_at_once() {
         .replace("lambda = 5.0\nc1 = [4.8", "lambda = 0.0\nc1 = [4.8")
         .replace("c3 = [15.0, 15.0", "c3 = [-15.0, 15.0")
         .replace(
-            "voltage_clamp = 10.0\nclamp_time_limit_ms = 500\n\n[[axes]]\nname = \"phi2\"",
-            "voltage_clamp = 12.0\nclamp_time_limit_ms = 500\n\n[[axes]]\nname = \"phi2\"",
+            "voltage_clamp = 10.0\nclamp_time_limit_ms = 500\napproach_speed = 0.375\napproach_acceleration = 0.75\n\n[[axes]]\nname = \"phi2\"",
+            "voltage_clamp = 12.0\nclamp_time_limit_ms = 500\napproach_speed = 0.375\napproach_acceleration = 0.75\n\n[[axes]]\nname = \"phi2\"",
         )
         .replace("address = \"127.0.0.1:1025\"", "address = \"localhost\"")
         .replace("max_clients = 16", "max_clients = 0")
@@ -426,4 +426,37 @@ fn the_mechanism_file_is_loaded_relative_to_the_configuration() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("broken.toml: key `motors.slider.kt`"), "{err}");
+}
+
+/// The approach limits default from max_speed and are range-checked.
+#[test]
+fn approach_limits_default_and_are_checked() {
+    let c = Config::load(&shipped()).unwrap();
+    assert_eq!(c.axes[0].approach_speed(), 0.05);
+    assert_eq!(c.axes[4].approach_acceleration(), 0.75);
+    let text = shipped_text()
+        .replacen("approach_speed = 0.05\n", "", 1)
+        .replacen("approach_acceleration = 0.1\n", "", 1);
+    let c = Config::parse(&text, Path::new("t.toml")).unwrap();
+    assert_eq!(c.axes[0].approach_speed, None);
+    assert_eq!(c.axes[0].approach_speed(), 0.2 / 4.0);
+    assert_eq!(c.axes[0].approach_acceleration(), 0.1);
+    let bad = shipped_text()
+        .replacen("approach_speed = 0.05", "approach_speed = 0.3", 1)
+        .replacen(
+            "approach_acceleration = 0.25",
+            "approach_acceleration = -1.0",
+            1,
+        );
+    let e = error_of(&bad);
+    assert!(
+        e.contains(
+            "key `axes[0].approach_speed`: must be > 0 and at most max_speed (0.2), got 0.3"
+        ),
+        "{e}"
+    );
+    assert!(
+        e.contains("key `axes[6].approach_acceleration`: must be a finite number > 0, got -1"),
+        "{e}"
+    );
 }

@@ -9,7 +9,7 @@ use std::process::{Command, Output};
 
 use fake_core::{frame, test_config, FakeCore};
 use hcm_gateway::operator::{spawn_core, OperatorServer, ServerSettings};
-use serde_json::Value;
+use serde_json::{json, Value};
 
 fn ctl(socket: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
@@ -53,6 +53,17 @@ fn ctl_talks_to_the_socket_server() {
     let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(v["state"], "idle");
     assert_eq!(v["link_up"], true);
+
+    // `approach NAME` is refused the same way before `enable`, and names
+    // the configured trajectories for an unknown one.
+    let o = ctl(&socket, &["approach", "dip"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("send `enable` first"), "{}", stderr(&o));
+    let o = ctl(&socket, &["--json", "approach", "nope"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(e["code"], -32002, "{e}");
+    assert_eq!(e["data"]["available"], json!(["dip"]), "{e}");
 
     // A refusal: exit code 1, the reason on stderr.
     let o = ctl(&socket, &["run", "dip"]);

@@ -149,7 +149,8 @@ async fn socket_is_created_with_mode_0660_and_every_method_works() {
     let stats = c.ok("stats", json!({})).await;
     assert!(stats["period"]["p99_ns"].is_u64());
     let methods = c.ok("methods", json!({})).await;
-    assert_eq!(methods.as_array().unwrap().len(), 15);
+    assert_eq!(methods.as_array().unwrap().len(), 16);
+    assert!(methods.as_array().unwrap().contains(&json!("approach")));
     server.shutdown().await;
 }
 

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use hcm_gateway::config::Config;
 use hcm_gateway::daemon::cycle::{ControllerSwap, GatewayCycle, LoopCommand, LoopState};
-use hcm_gateway::daemon::paper::PaperController;
+use hcm_gateway::daemon::paper::{ModelTrajectory, PaperController};
 use hcm_gateway::link::LinkSupervisor;
 use hcm_gateway::rt::{LoopConfig, LoopRunner, MonotonicPacer};
 use hcm_gateway::safety::{Event, State};
@@ -42,7 +42,7 @@ fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
         &config,
         port,
         Box::new(controller),
-        Vec::new(),
+        vec![Box::new(ModelTrajectory(hcm_model::Trajectory::shipped_for(&hcm))) as _],
         ack_tx,
         ControllerSwap {
             swaps: swap_rx,
@@ -89,6 +89,24 @@ fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
         snap.state.fault
     );
     assert!(snap.timing.exchange.count > 0);
+
+    // The approach to the dip's start: planned and followed without
+    // allocating either.
+    ends.commands
+        .push(LoopCommand::Approach {
+            id: 2,
+            trajectory: 0,
+        })
+        .unwrap();
+    let n = counting_alloc::allocations_in(|| {
+        for _ in 0..300 {
+            runner.step();
+        }
+    });
+    assert_eq!(n, 0, "300 approach cycles allocated {n} times");
+    assert_eq!(acks.pop().unwrap().result, Ok(State::Running));
+    let snap = ends.snapshot.read();
+    assert!(snap.state.approaching, "{:?}", snap.state);
     while ends.telemetry.pop().is_ok() {}
     supervisor.stop();
     sim.shutdown();

@@ -85,6 +85,11 @@ pub struct TrajectoryConfig {
     pub moves: Vec<MoveConfig>,
 }
 
+/// The largest `dσ/dτ` of [`septic`] (at τ = ½): 35/16.
+pub const SEPTIC_PEAK_RATE: f64 = 35.0 / 16.0;
+/// The largest `|d²σ/dτ²|` of [`septic`] (at τ = (5 ∓ √5)/10): 84/(5√5).
+pub const SEPTIC_PEAK_ACCELERATION: f64 = 7.513_188_404_399_293;
+
 /// A move resolved to its start value.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Blend {
@@ -95,8 +100,10 @@ struct Blend {
 }
 
 /// The septic blend `σ(τ) = 35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷` and its first three
-/// derivatives with respect to τ ∈ [0, 1].
-fn septic(tau: f64) -> Jet {
+/// derivatives with respect to τ ∈ [0, 1] (0 before, 1 after). Its peak
+/// rate is [`SEPTIC_PEAK_RATE`], its peak acceleration
+/// [`SEPTIC_PEAK_ACCELERATION`].
+pub fn septic(tau: f64) -> Jet {
     if tau <= 0.0 {
         return [0.0; 4];
     }

@@ -242,12 +242,30 @@ pub struct AxisConfig {
     pub voltage_clamp: f64,
     /// How long the output may sit at its clamp before it is a fault.
     pub clamp_time_limit_ms: u64,
+    /// Peak speed of an `approach` move, units/s; default max_speed / 4.
+    #[serde(default)]
+    pub approach_speed: Option<f64>,
+    /// Peak acceleration of an `approach` move, units/s²; default twice
+    /// the approach speed per second.
+    #[serde(default)]
+    pub approach_acceleration: Option<f64>,
 }
 
 impl AxisConfig {
     /// The first M-variable of the channel's block.
     pub fn mvar_base(&self) -> u32 {
         self.mvar_base.unwrap_or(u32::from(self.channel) * 100)
+    }
+
+    /// Peak speed of an `approach` move.
+    pub fn approach_speed(&self) -> f64 {
+        self.approach_speed.unwrap_or(self.max_speed / 4.0)
+    }
+
+    /// Peak acceleration of an `approach` move.
+    pub fn approach_acceleration(&self) -> f64 {
+        self.approach_acceleration
+            .unwrap_or(2.0 * self.approach_speed())
     }
 }
 

@@ -233,6 +233,17 @@ fn axes(c: &Config, v: &mut Violations) {
         }
         v.positive(&key("max_speed"), a.max_speed);
         v.positive(&key("following_error_limit"), a.following_error_limit);
+        let speed = a.approach_speed();
+        if !(speed.is_finite() && speed > 0.0 && speed <= a.max_speed) {
+            v.push(
+                key("approach_speed"),
+                format!(
+                    "must be > 0 and at most max_speed ({}), got {speed}",
+                    a.max_speed
+                ),
+            );
+        }
+        v.positive(&key("approach_acceleration"), a.approach_acceleration());
         if !(a.voltage_clamp > 0.0 && a.voltage_clamp <= MAX_VOLTS) {
             v.push(
                 key("voltage_clamp"),

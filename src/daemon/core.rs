@@ -141,6 +141,17 @@ impl LoopCore {
         }
     }
 
+    /// The loop's index of a configured trajectory.
+    fn trajectory_index(&self, name: String) -> Result<usize, CallError> {
+        match self.trajectories.iter().position(|t| *t == name) {
+            Some(index) => Ok(index),
+            None => Err(CallError::UnknownTrajectory {
+                name,
+                available: self.trajectories.clone(),
+            }),
+        }
+    }
+
     fn event(&mut self, event: Event) -> Result<Value, CallError> {
         self.send(|id| LoopCommand::Event { id, event })
     }
@@ -158,6 +169,7 @@ impl Core for LoopCore {
                     "fault": s.fault.map(|f| json!({ "code": f.code(), "reason": f.to_string() })),
                     "controller": self.controller.kind.name(),
                     "trajectory": s.trajectory.and_then(|i| self.trajectories.get(i).cloned()),
+                    "approaching": s.approaching,
                     "cycle": snap.cycle,
                     "missed_cycles": s.missed_cycles,
                     "link_losses": s.link_losses,
@@ -171,13 +183,15 @@ impl Core for LoopCore {
                 }
             }
             Call::Run { trajectory } => {
-                let Some(index) = self.trajectories.iter().position(|t| *t == trajectory) else {
-                    return Err(CallError::UnknownTrajectory {
-                        name: trajectory,
-                        available: self.trajectories.clone(),
-                    });
-                };
+                let index = self.trajectory_index(trajectory)?;
                 self.send(|id| LoopCommand::Run {
+                    id,
+                    trajectory: index,
+                })
+            }
+            Call::Approach { trajectory } => {
+                let index = self.trajectory_index(trajectory)?;
+                self.send(|id| LoopCommand::Approach {
                     id,
                     trajectory: index,
                 })

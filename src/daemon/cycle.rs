@@ -7,6 +7,7 @@
 
 use std::time::{Duration, Instant};
 
+use super::approach::{Approach, ApproachLimits};
 use crate::config::{Config, AXES};
 use crate::link::{
     dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback, RawProgress,
@@ -33,6 +34,23 @@ impl Reference {
             position,
             ..Self::default()
         }
+    }
+
+    /// This sample of a trajectory whose time runs at `rate` (dτ/dt) with
+    /// `rate_change` (d²τ/dt²): the derivatives by the chain rule, so a
+    /// controlled stop's slowing reference stays self-consistent.
+    pub fn time_scaled(mut self, rate: f64, rate_change: f64) -> Self {
+        for axis in 0..AXES {
+            let (v, a, j) = (
+                self.velocity[axis],
+                self.acceleration[axis],
+                self.jerk[axis],
+            );
+            self.velocity[axis] = v * rate;
+            self.acceleration[axis] = a * rate * rate + v * rate_change;
+            self.jerk[axis] = j * rate * rate * rate + 3.0 * a * rate * rate_change;
+        }
+        self
     }
 }
 
@@ -85,6 +103,11 @@ pub enum LoopCommand {
         id: u64,
         trajectory: usize,
     },
+    /// Move from the held position to the start of that trajectory.
+    Approach {
+        id: u64,
+        trajectory: usize,
+    },
     /// Send one raw command line to the UMAC (only while idle).
     Pmac {
         id: u64,
@@ -120,6 +143,8 @@ pub struct LoopState {
     pub link_up: bool,
     pub missed_cycles: u32,
     pub trajectory: Option<usize>,
+    /// The motion is the approach to `trajectory`'s start, not the trajectory.
+    pub approaching: bool,
     pub position: [f64; AXES],
     pub desired: [f64; AXES],
     pub voltage: [f64; AXES],
@@ -187,6 +212,11 @@ pub struct GatewayCycle {
     reference: Reference,
     hold: [f64; AXES],
     running: Option<usize>,
+    /// `running` is the approach to that trajectory's start (`approach`).
+    approaching: bool,
+    approach: Approach,
+    approach_limits: ApproachLimits,
+    travel: [(f64, f64); AXES],
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
@@ -236,6 +266,17 @@ impl GatewayCycle {
             reference: Reference::default(),
             hold: [0.0; AXES],
             running: None,
+            approaching: false,
+            approach: Approach::default(),
+            approach_limits: ApproachLimits::from_config(config),
+            travel: std::array::from_fn(|axis| {
+                config
+                    .axes
+                    .get(axis)
+                    .map_or((f64::NEG_INFINITY, f64::INFINITY), |a| {
+                        (a.position_min, a.position_max)
+                    })
+            }),
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
@@ -340,6 +381,50 @@ impl GatewayCycle {
         })
     }
 
+    /// The first axis where `start` lies outside the configured travel.
+    fn start_outside(&self, start: &Reference) -> Option<Refusal> {
+        (0..AXES).find_map(|axis| {
+            let (min, max) = self.travel[axis];
+            let position = start.position[axis];
+            (!(min..=max).contains(&position)).then_some(Refusal::StartOutsideTravel {
+                axis,
+                position,
+                min,
+                max,
+            })
+        })
+    }
+
+    /// Plans the approach to trajectory `index`'s start and starts it.
+    fn start_approach(&mut self, index: usize, ctx: &CycleContext) -> Result<State, Refusal> {
+        let Some(start) = self.trajectories.get(index).map(|t| t.sample(0.0)) else {
+            return Err(Refusal::NotEnabled);
+        };
+        if self.safety.state() == State::Enabled {
+            if let Some(refusal) = self.start_outside(&start) {
+                return Err(refusal);
+            }
+            self.approach = Approach::plan(
+                self.hold,
+                start.position,
+                &self.approach_limits,
+                ctx.period.as_secs_f64(),
+            );
+        }
+        // Not enabled: the state machine says why.
+        self.event(Event::Run, ctx.now)
+    }
+
+    /// The motion being followed: the approach or a configured trajectory.
+    fn motion(&self) -> Option<&dyn Trajectory> {
+        let index = self.running?;
+        if self.approaching {
+            Some(&self.approach)
+        } else {
+            self.trajectories.get(index).map(|t| t.as_ref())
+        }
+    }
+
     fn event(&mut self, event: Event, now: Duration) -> Result<State, Refusal> {
         let before = self.safety.state();
         let result = self.safety.handle(event, now);
@@ -396,6 +481,16 @@ impl Cycle for GatewayCycle {
                 };
                 if result.is_ok() {
                     self.running = Some(trajectory);
+                    self.approaching = false;
+                    self.trajectory_time = 0.0;
+                }
+                (id, result)
+            }
+            LoopCommand::Approach { id, trajectory } => {
+                let result = self.start_approach(trajectory, ctx);
+                if result.is_ok() {
+                    self.running = Some(trajectory);
+                    self.approaching = true;
                     self.trajectory_time = 0.0;
                 }
                 (id, result)
@@ -476,16 +571,19 @@ impl Cycle for GatewayCycle {
         let dt = ctx.period.as_secs_f64();
         self.feedback.overrun_streak = ctx.overrun_streak;
         // Advance the trajectory by the speed the last verdict allowed.
-        let speed = match self.verdict.map(|v| v.action) {
-            Some(Action::Track) => 1.0,
-            Some(Action::Ramp { speed_scale }) => speed_scale,
-            _ => 0.0,
+        let (speed, speed_change) = match self.verdict.map(|v| v.action) {
+            Some(Action::Track) => (1.0, 0.0),
+            Some(Action::Ramp { speed_scale }) => (
+                speed_scale,
+                -1.0 / self.safety.params().stop_ramp.as_secs_f64().max(dt),
+            ),
+            _ => (0.0, 0.0),
         };
-        if let Some(index) = self.running {
-            if let Some(t) = self.trajectories.get(index) {
-                self.trajectory_time = (self.trajectory_time + dt * speed).min(t.duration());
-                self.reference = t.sample(self.trajectory_time);
-            }
+        if let Some(t) = self.motion() {
+            let time = (self.trajectory_time + dt * speed).min(t.duration());
+            let reference = t.sample(time).time_scaled(speed, speed_change);
+            self.trajectory_time = time;
+            self.reference = reference;
         }
         let state = self.safety.state();
         let powered = matches!(
@@ -507,23 +605,25 @@ impl Cycle for GatewayCycle {
         self.verdict = Some(verdict);
 
         let done = self
-            .running
-            .and_then(|i| self.trajectories.get(i))
+            .motion()
             .is_some_and(|t| self.trajectory_time >= t.duration());
         match verdict.state {
             State::Running | State::Stopping if done => {
                 let _ = self.safety.handle(Event::TrajectoryDone, ctx.now);
                 self.hold = self.reference.position;
                 self.running = None;
+                self.approaching = false;
             }
             State::Enabled if self.running.is_some() => {
                 // A controlled stop came to rest: hold there.
                 self.hold = self.reference.position;
                 self.running = None;
+                self.approaching = false;
             }
             State::Enabled => self.reference = Reference::hold(self.hold),
             State::Disconnected | State::Idle => {
                 self.running = None;
+                self.approaching = false;
                 self.reference = Reference::hold(self.measured.position);
             }
             _ => {}
@@ -542,6 +642,7 @@ impl Cycle for GatewayCycle {
             link_up: self.link.is_some(),
             missed_cycles: self.feedback.missed_cycles,
             trajectory: self.running,
+            approaching: self.approaching,
             position: self.measured.position,
             desired: self.reference.position,
             voltage: self.voltage,

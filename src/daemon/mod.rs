@@ -2,6 +2,7 @@
 //! (`cycle`), the core that serves operator calls from the loop's rings
 //! and snapshot (`core`), and the wiring of a running gateway (`assembly`).
 
+pub mod approach;
 pub mod assembly;
 pub mod core;
 pub mod cycle;

@@ -6,6 +6,7 @@
 
 use hcm_model::{DesiredState, HcmConfig, HcmDynamics, TravelAxis, Vector, AXES};
 
+use super::core::ControllerFactory;
 use super::cycle::{LoopController, Measured, Reference, Trajectory};
 use crate::control::{
     AxisControllers, Controller, ControllerSettings, EstimatorConfig, GainError, StateEstimator,
@@ -50,6 +51,18 @@ impl PaperController {
             estimator: StateEstimator::new(EstimatorConfig::default()),
             amplifier_gain: hcm.drive.amplifier_gain,
             amps_per_count: full.map(|a| a / 32767.0),
+        })
+    }
+}
+
+impl PaperController {
+    /// Builds the controller again for `controller.set` / `gains.set`, on
+    /// the same mechanism.
+    pub fn factory(hcm: HcmConfig) -> ControllerFactory {
+        Box::new(move |settings| {
+            PaperController::new(settings, &hcm)
+                .map(|c| Box::new(c) as Box<dyn LoopController>)
+                .map_err(|e| e.to_string())
         })
     }
 }

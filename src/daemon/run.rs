@@ -14,8 +14,7 @@ use clap::Args;
 use serde_json::Value;
 
 use super::assembly::Gateway;
-use super::core::ControllerFactory;
-use super::cycle::{LoopController, Trajectory};
+use super::cycle::Trajectory;
 use super::paper::{ModelTrajectory, PaperController};
 use crate::config::Config;
 use crate::notify::{self, Notifier, StatusReporter};
@@ -84,11 +83,7 @@ fn start_and_serve(args: RunArgs) -> Result<(), RunError> {
     }
     let controller = PaperController::new(&config.controller, &hcm)
         .map_err(|e| RunError::Controller(e.to_string()))?;
-    let factory: ControllerFactory = Box::new(move |gains| {
-        PaperController::new(gains, &hcm)
-            .map(|c| Box::new(c) as Box<dyn LoopController>)
-            .map_err(|e| e.to_string())
-    });
+    let factory = PaperController::factory(hcm);
     let gateway = Gateway::start(&config, Box::new(controller), trajectories, factory)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -19,6 +19,10 @@ pub enum Call {
     Run {
         trajectory: String,
     },
+    /// Move from the held position to the trajectory's start.
+    Approach {
+        trajectory: String,
+    },
     Stop,
     EStop,
     Reset,

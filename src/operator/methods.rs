@@ -14,10 +14,11 @@ use crate::control::settings::gains_from_json;
 pub const MAX_PMAC_COMMAND: usize = 255;
 
 /// Every method the socket answers, for `METHOD_NOT_FOUND` messages and docs.
-pub const METHODS: [&str; 15] = [
+pub const METHODS: [&str; 16] = [
     "status",
     "enable",
     "disable",
+    "approach",
     "run",
     "stop",
     "estop",
@@ -132,6 +133,10 @@ pub fn parse(method: &str, p: Map<String, Value>) -> Result<Method, RpcError> {
         "run" => {
             let RunParams { trajectory } = params(method, p)?;
             Ok(Method::Core(Call::Run { trajectory }))
+        }
+        "approach" => {
+            let RunParams { trajectory } = params(method, p)?;
+            Ok(Method::Core(Call::Approach { trajectory }))
         }
         "controller.set" => {
             let ControllerParams { controller } = params(method, p)?;

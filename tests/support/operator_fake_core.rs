@@ -71,7 +71,7 @@ impl Core for FakeCore {
                     None => Err(CallError::Unavailable),
                 }
             }
-            Call::Run { trajectory } => {
+            Call::Run { trajectory } | Call::Approach { trajectory } => {
                 if !self.trajectories.contains(&trajectory) {
                     return Err(CallError::UnknownTrajectory {
                         name: trajectory,
