@@ -19,7 +19,7 @@ use clap::Args;
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::config::{Config, ControllerKind, CyclicMode, AXES};
+use crate::config::{Config, ControllerKind, CyclicMode, Timing, AXES};
 use crate::daemon::core::ControllerFactory;
 use crate::daemon::paper::{ModelTrajectory, PaperController};
 use crate::daemon::{Gateway, LoopController, Reference, Trajectory};
@@ -101,6 +101,9 @@ pub struct SessionOptions {
     /// Only the first seconds of the dip.
     pub duration: Option<f64>,
     pub controller: ControllerKind,
+    /// Realtime (the demo), or lockstep: sim-umac's servo clock stepped by
+    /// the gateway, one control period per cycle, as fast as the link goes.
+    pub timing: Timing,
 }
 
 impl Default for SessionOptions {
@@ -112,6 +115,7 @@ impl Default for SessionOptions {
             core: None,
             duration: None,
             controller: ControllerKind::AbsmcNdo,
+            timing: Timing::Realtime,
         }
     }
 }
@@ -135,8 +139,8 @@ pub fn embedded_config() -> Result<Config, DemoError> {
 }
 
 impl DemoSession {
-    /// Starts sim-umac on a free loopback port (realtime timing) and the
-    /// gateway with the paper's controller and the shipped dip.
+    /// Starts sim-umac on a free loopback port (in the options' timing) and
+    /// the gateway with the paper's controller and the shipped dip.
     pub fn start(options: &SessionOptions) -> Result<Self, DemoError> {
         let mut config = embedded_config()?;
         if let Some(rate) = options.rate_hz {
@@ -164,7 +168,11 @@ impl DemoSession {
         // The machine stands at the start of the dip when powered on.
         sim_config.file.plant.initial_position = dip.sample(0.0).position;
         sim_config.file.server.listen = SocketAddr::from(([127, 0, 0, 1], 0));
-        sim_config.file.timing.mode = sim_umac::TimingMode::Realtime;
+        config.rt.timing = options.timing;
+        sim_config.file.timing.mode = match options.timing {
+            Timing::Realtime => sim_umac::TimingMode::Realtime,
+            Timing::Lockstep => sim_umac::TimingMode::Lockstep,
+        };
         let sim = sim_umac::spawn(sim_config).map_err(|e| DemoError::Sim(e.to_string()))?;
         let sim_addr = sim.local_addr();
         config.umac.address = sim_addr.to_string();

@@ -1,6 +1,8 @@
 //! Wires a running gateway together: the link supervisor, the real-time
 //! loop thread running the gateway cycle, the operator core, and the pump
-//! that turns the loop's telemetry samples into subscriber frames.
+//! that turns the loop's telemetry samples into subscriber frames. With
+//! `rt.timing = "lockstep"` the loop runs on a `LockstepPacer` (no sleeps,
+//! each exchange steps sim-umac's servo clock by one control period).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -10,10 +12,13 @@ use tokio::sync::watch;
 
 use super::core::{ControllerFactory, LoopCore};
 use super::cycle::{ControllerSwap, GatewayCycle, LoopController, LoopState, Sample, Trajectory};
-use crate::config::Config;
-use crate::link::LinkSupervisor;
+use crate::config::{Config, Timing};
+use crate::link::{LinkSupervisor, Pacing};
 use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
-use crate::rt::{LoopConfig, LoopRunner, LoopShared, LoopThread, MonotonicPacer, RtSettings};
+use crate::rt::{
+    LockstepClock, LockstepPacer, LoopConfig, LoopEnds, LoopRunner, LoopShared, LoopThread,
+    MonotonicPacer, Pacer, RtSettings,
+};
 
 /// A running gateway (without its operator socket, which the caller binds).
 pub struct Gateway {
@@ -38,6 +43,22 @@ pub fn frame_of(sample: &Sample) -> TelemetryFrame {
     }
 }
 
+/// Builds the loop runner on `pacer` and starts its thread.
+fn spawn_loop<P: Pacer + 'static>(
+    config: &Config,
+    cycle: GatewayCycle,
+    pacer: P,
+    settings: RtSettings,
+) -> std::io::Result<(LoopThread<GatewayCycle>, LoopEnds<GatewayCycle>)> {
+    let (runner, ends) = LoopRunner::new(
+        LoopConfig::new(config.period()),
+        cycle,
+        pacer,
+        LoopState::default(),
+    );
+    Ok((runner.spawn("hcm-rt", settings)?, ends))
+}
+
 impl Gateway {
     /// Starts the supervisor, the loop thread (with the configured core,
     /// priority and memory locking) and the operator core. `trajectories`
@@ -58,9 +79,6 @@ impl Gateway {
         if config.umac.cyclic_mode == crate::config::CyclicMode::Dpram {
             return unsupported("umac.cyclic_mode = \"dpram\" (use \"ascii\")");
         }
-        if config.rt.timing == crate::config::Timing::Lockstep {
-            return unsupported("rt.timing = \"lockstep\" in the daemon (use \"realtime\")");
-        }
         if trajectories.len() != config.trajectories.len() {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidInput,
@@ -71,7 +89,14 @@ impl Gateway {
                 ),
             ));
         }
-        let (supervisor, port) = LinkSupervisor::spawn(config.umac.clone(), config.axes.clone())?;
+        let pacing = match config.rt.timing {
+            Timing::Realtime => Pacing::Realtime,
+            Timing::Lockstep => Pacing::Lockstep {
+                period: config.period(),
+            },
+        };
+        let (supervisor, port) =
+            LinkSupervisor::spawn_paced(config.umac.clone(), config.axes.clone(), pacing)?;
         let (ack_tx, ack_rx) = rtrb::RingBuffer::new(64);
         let (swap_tx, swap_rx) = rtrb::RingBuffer::new(1);
         let (retired_tx, retired_rx) = rtrb::RingBuffer::new(2);
@@ -80,18 +105,21 @@ impl Gateway {
             retired: retired_tx,
         };
         let cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx, swap);
-        let (runner, ends) = LoopRunner::new(
-            LoopConfig::new(config.period()),
-            cycle,
-            MonotonicPacer::new(),
-            LoopState::default(),
-        );
-        let settings = RtSettings {
+        let mut settings = RtSettings {
             core: config.rt.core,
             priority: Some(config.rt.priority),
             mlockall: config.rt.mlockall,
         };
-        let loop_thread = runner.spawn("hcm-rt", settings)?;
+        let (loop_thread, ends) = match config.rt.timing {
+            Timing::Realtime => spawn_loop(config, cycle, MonotonicPacer::new(), settings)?,
+            Timing::Lockstep => {
+                // Not real time: the loop blocks on sim-umac's replies and
+                // must not starve it of a CPU.
+                settings.priority = None;
+                let pacer = LockstepPacer::new(LockstepClock::new());
+                spawn_loop(config, cycle, pacer, settings)?
+            }
+        };
         let shared = ends.shared.clone();
         let mut core = LoopCore::new(config, ends.commands, ack_rx, ends.snapshot);
         core.set_controller_factory(factory, swap_tx, retired_rx);

@@ -7,7 +7,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::config::{Config, AXES};
+use crate::config::{Config, Timing, AXES};
 use crate::link::{
     dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback, RawProgress,
     RawReply,
@@ -190,6 +190,8 @@ pub struct GatewayCycle {
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
+    /// Feedback has been read on the present link.
+    fed_since_link_up: bool,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
     pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
     /// Controllers built off the real-time thread, and the ring that takes
@@ -226,7 +228,13 @@ impl GatewayCycle {
             controller,
             trajectories,
             counts_per_unit,
-            exchange_deadline: Duration::from_micros(config.umac.exchange_deadline_us),
+            // In lockstep the simulated clock waits for the reply, so a slow
+            // (loaded) machine must not make missed cycles: the reply may
+            // take up to the connect timeout, and only then is the link lost.
+            exchange_deadline: match config.rt.timing {
+                Timing::Realtime => Duration::from_micros(config.umac.exchange_deadline_us),
+                Timing::Lockstep => Duration::from_millis(config.umac.connect_timeout_ms),
+            },
             missed_limit: config.umac.missed_cycle_limit,
             sample_every: (rate / config.operator.telemetry_max_hz).round().max(1.0) as u64,
             acks,
@@ -242,6 +250,7 @@ impl GatewayCycle {
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
+            fed_since_link_up: false,
             pending_raw: None,
             swaps: swap.swaps,
             retired: swap.retired,
@@ -324,6 +333,7 @@ impl GatewayCycle {
             self.port.give_back(link);
         }
         self.link_losses += 1;
+        self.fed_since_link_up = false;
         self.outputs = LinkOutputs::default();
         let _ = self.safety.handle(Event::LinkDown, now);
         self.unwrap.reset();
@@ -421,6 +431,7 @@ impl Cycle for GatewayCycle {
         if self.link.is_none() {
             if let Some(link) = self.port.take() {
                 self.link = Some(link);
+                self.fed_since_link_up = false;
                 self.unwrap.reset();
                 let _ = self.safety.handle(Event::LinkUp, ctx.now);
             } else {
@@ -456,6 +467,7 @@ impl Cycle for GatewayCycle {
                 self.feedback.limit_minus = raw.limit_minus();
                 self.feedback.amp_fault = raw.amp_fault();
                 self.feedback.missed_cycles = 0;
+                self.fed_since_link_up = true;
             }
             Ok(CycleOutcome::Missed { consecutive }) => {
                 self.feedback.missed_cycles = consecutive;
@@ -550,6 +562,24 @@ impl Cycle for GatewayCycle {
             voltage: self.voltage,
             link_losses: self.link_losses,
         };
+    }
+
+    /// Nothing moves and nothing is asked: waiting for a link, or linked
+    /// and read with the outputs off or holding, no raw command pending.
+    /// (A lockstep loop then lets no simulated time pass.)
+    fn quiescent(&self) -> bool {
+        if self.link.is_none() {
+            return !self.port.has_link();
+        }
+        if self.pending_raw.is_some() || !self.fed_since_link_up {
+            return false;
+        }
+        match self.safety.state() {
+            State::Idle => true,
+            State::Enabled => self.running.is_none(),
+            State::Fault => matches!(self.verdict.map(|v| v.action), Some(Action::Off)),
+            State::Disconnected | State::Running | State::Stopping => false,
+        }
     }
 
     fn sample(&mut self, ctx: &CycleContext) -> Option<Sample> {

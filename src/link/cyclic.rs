@@ -4,6 +4,12 @@
 //! nothing. A reply that misses the cycle's deadline stays in flight and is
 //! waited for in the next cycle (no new request is sent meanwhile), so
 //! replies can never be matched to the wrong request.
+//!
+//! In lockstep pacing the same request also carries `SIM STEP n` between the
+//! writes and the reads, so the outputs act on the plant for one control
+//! period before the feedback is read; a reply is then waited for as long as
+//! the deadline allows and one that does not come is a lost link, not a
+//! missed cycle (simulated time stands still until it arrives).
 
 use std::time::Instant;
 
@@ -11,6 +17,7 @@ use pmac_protocol::ascii::{parse_values, CommandLine, Number, Value};
 use pmac_protocol::Request;
 
 use super::conn::{Connection, Progress};
+use super::lockstep::ServoSteps;
 use super::mvars::{flag, AxisVars};
 use super::setup::Session;
 use super::LinkError;
@@ -81,6 +88,21 @@ pub fn dac_from_volts(volts: f64) -> i16 {
     (volts / 10.0 * 32767.0).round().clamp(-32767.0, 32767.0) as i16
 }
 
+/// `n` in decimal, in `buf` (allocation-free).
+fn decimal(mut n: u32, buf: &mut [u8; 10]) -> &str {
+    let mut at = buf.len();
+    loop {
+        at -= 1;
+        buf[at] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            break;
+        }
+    }
+    // Only ASCII digits were written.
+    std::str::from_utf8(&buf[at..]).unwrap_or("0")
+}
+
 /// A raw command's reply, in a fixed buffer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RawReply {
@@ -140,6 +162,8 @@ pub struct AsciiCycle {
     raw_in_flight: bool,
     /// The watchdog heartbeat written with the next request.
     heartbeat: i64,
+    /// Lockstep pacing: the servo cycles each exchange runs.
+    steps: Option<ServoSteps>,
 }
 
 impl AsciiCycle {
@@ -152,7 +176,13 @@ impl AsciiCycle {
             missed: 0,
             raw_in_flight: false,
             heartbeat: 1,
+            steps: session.steps,
         }
+    }
+
+    /// Whether each exchange steps sim-umac's servo clock.
+    pub fn is_lockstep(&self) -> bool {
+        self.steps.is_some()
     }
 
     /// Sends (or keeps waiting for) a raw command line, in a cycle of its
@@ -223,6 +253,13 @@ impl AsciiCycle {
             self.heartbeat = self.heartbeat % 8_000_000 + 1;
             line.assign(super::watchdog::HEARTBEAT, Value::Int(self.heartbeat))
                 .map_err(batch)?;
+            if let Some(steps) = self.steps.as_mut() {
+                let mut digits = [0u8; 10];
+                line.command("SIM").map_err(batch)?;
+                line.command("STEP").map_err(batch)?;
+                line.command(decimal(steps.next_count(), &mut digits))
+                    .map_err(batch)?;
+            }
             for v in &self.vars {
                 line.query(&v.encoder).map_err(batch)?;
             }
@@ -237,6 +274,7 @@ impl AsciiCycle {
             self.conn.begin(&request)?;
         }
         match self.conn.wait(deadline)? {
+            Progress::Pending if self.steps.is_some() => Err(LinkError::LockstepStalled),
             Progress::Pending => {
                 self.missed = self.missed.saturating_add(1);
                 Ok(CycleOutcome::Missed {

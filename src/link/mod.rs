@@ -6,6 +6,7 @@
 
 pub mod conn;
 pub mod cyclic;
+pub mod lockstep;
 pub mod mvars;
 pub mod setup;
 pub mod supervisor;
@@ -18,8 +19,9 @@ pub use conn::{Connection, Progress};
 pub use cyclic::{
     dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, RawFeedback, RawProgress, RawReply,
 };
+pub use lockstep::{Pacing, ServoSteps};
 pub use mvars::AxisVars;
-pub use setup::{establish, Identity, Session};
+pub use setup::{establish, establish_paced, Identity, Session};
 pub use supervisor::{Backoff, LinkPort, LinkStats, LinkSupervisor};
 
 /// What went wrong on the link. Any of these means the connection is out of
@@ -54,6 +56,10 @@ pub enum LinkError {
     UnexpectedReply { request: String, detail: String },
     #[error("the controller's card ID is {cid}, not one this gateway accepts ({accepted:?}; umac.accepted_cids)")]
     UnknownController { cid: u32, accepted: Vec<u32> },
+    #[error("rt.timing = \"lockstep\" refused: {reason}; use rt.timing = \"realtime\" with this controller")]
+    Lockstep { reason: String },
+    #[error("sim-umac did not answer a lockstep exchange by its deadline (umac.connect_timeout_ms); simulated time cannot advance without it")]
+    LockstepStalled,
     #[error("UMAC address {0:?} is not IP:port")]
     Address(String),
 }

@@ -2,7 +2,8 @@
 //! have been power-cycled: connect with a timeout, FLUSH, `I3=2 I6=1`,
 //! identify (`VER`, `CID`, refusing an unknown card), define each axis's
 //! M-variables and take its channel over (motor servo off, DAC zero,
-//! amplifier off).
+//! amplifier off); in lockstep pacing, check that the controller steps its
+//! servo clock on `SIM STEP` and read its servo period.
 
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -10,6 +11,7 @@ use std::time::Duration;
 use pmac_protocol::{Completed, Request};
 
 use super::conn::Connection;
+use super::lockstep::{self, Pacing, ServoSteps};
 use super::mvars::AxisVars;
 use super::LinkError;
 use crate::config::{AxisConfig, UmacConfig};
@@ -30,10 +32,23 @@ pub struct Session {
     pub conn: Connection,
     pub identity: Identity,
     pub axes: Vec<AxisVars>,
+    /// In lockstep pacing: the servo cycles each exchange runs.
+    pub steps: Option<ServoSteps>,
 }
 
-/// Connects and sets up the controller. Every step has `connect_timeout_ms`.
+/// Connects and sets up the controller for realtime pacing. Every step has
+/// `connect_timeout_ms`.
 pub fn establish(umac: &UmacConfig, axes: &[AxisConfig]) -> Result<Session, LinkError> {
+    establish_paced(umac, axes, Pacing::Realtime)
+}
+
+/// Connects and sets up the controller; in lockstep pacing a controller
+/// that cannot step its servo clock is refused (`LinkError::Lockstep`).
+pub fn establish_paced(
+    umac: &UmacConfig,
+    axes: &[AxisConfig],
+    pacing: Pacing,
+) -> Result<Session, LinkError> {
     let addr: SocketAddr = umac
         .address
         .parse()
@@ -67,6 +82,11 @@ pub fn establish(umac: &UmacConfig, axes: &[AxisConfig]) -> Result<Session, Link
         });
     }
 
+    let steps = match pacing {
+        Pacing::Realtime => None,
+        Pacing::Lockstep { period } => Some(lockstep::check(&mut conn, period, timeout)?),
+    };
+
     let vars: Vec<AxisVars> = axes.iter().map(AxisVars::new).collect();
     let mut words: Vec<String> = Vec::new();
     for v in &vars {
@@ -81,11 +101,18 @@ pub fn establish(umac: &UmacConfig, axes: &[AxisConfig]) -> Result<Session, Link
     for line in super::watchdog::program(&vars) {
         conn.command(&line, timeout)?;
     }
-    tracing::info!(%addr, cid, %version, "UMAC link set up");
+    tracing::info!(
+        %addr,
+        cid,
+        %version,
+        servo_cycles_per_exchange = steps.map(|s| s.ratio()),
+        "UMAC link set up"
+    );
     Ok(Session {
         conn,
         identity: Identity { cid, version },
         axes: vars,
+        steps,
     })
 }
 

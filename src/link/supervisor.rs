@@ -9,7 +9,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use super::cyclic::AsciiCycle;
-use super::setup::establish;
+use super::lockstep::Pacing;
+use super::setup::establish_paced;
 use crate::config::{AxisConfig, UmacConfig};
 
 /// Exponential backoff between connection attempts.
@@ -46,6 +47,11 @@ pub struct LinkPort {
 }
 
 impl LinkPort {
+    /// Whether a newly set-up link is waiting to be taken.
+    pub fn has_link(&self) -> bool {
+        !self.incoming.is_empty()
+    }
+
     /// A newly set-up link, if one is waiting. Allocation-free.
     pub fn take(&mut self) -> Option<Box<AsciiCycle>> {
         self.incoming.pop().ok()
@@ -74,8 +80,17 @@ pub struct LinkSupervisor {
 }
 
 impl LinkSupervisor {
-    /// Starts the supervisor; returns it and the loop's port.
+    /// Starts the supervisor for realtime pacing; returns it and the loop's port.
     pub fn spawn(umac: UmacConfig, axes: Vec<AxisConfig>) -> std::io::Result<(Self, LinkPort)> {
+        Self::spawn_paced(umac, axes, Pacing::Realtime)
+    }
+
+    /// Starts the supervisor; every link it sets up is paced by `pacing`.
+    pub fn spawn_paced(
+        umac: UmacConfig,
+        axes: Vec<AxisConfig>,
+        pacing: Pacing,
+    ) -> std::io::Result<(Self, LinkPort)> {
         let (to_loop, incoming) = rtrb::RingBuffer::new(1);
         let (returned, from_loop) = rtrb::RingBuffer::new(1);
         let stop = Arc::new(AtomicBool::new(false));
@@ -85,7 +100,7 @@ impl LinkSupervisor {
             let stats = stats.clone();
             std::thread::Builder::new()
                 .name("umac-link".into())
-                .spawn(move || supervise(&umac, &axes, to_loop, from_loop, &stop, &stats))?
+                .spawn(move || supervise(&umac, &axes, pacing, to_loop, from_loop, &stop, &stats))?
         };
         Ok((
             Self {
@@ -134,6 +149,7 @@ fn nap(d: Duration, stop: &AtomicBool) {
 fn supervise(
     umac: &UmacConfig,
     axes: &[AxisConfig],
+    pacing: Pacing,
     mut to_loop: rtrb::Producer<Box<AsciiCycle>>,
     mut from_loop: rtrb::Consumer<Box<AsciiCycle>>,
     stop: &AtomicBool,
@@ -158,7 +174,7 @@ fn supervise(
             continue;
         }
         stats.attempts.fetch_add(1, Ordering::Relaxed);
-        match establish(umac, axes) {
+        match establish_paced(umac, axes, pacing) {
             Ok(session) => {
                 stats.connections.fetch_add(1, Ordering::Relaxed);
                 backoff.reset();
@@ -170,7 +186,12 @@ fn supervise(
             Err(e) => {
                 let message = e.to_string();
                 if message != last_error {
-                    tracing::warn!("UMAC not available: {message}; retrying with backoff");
+                    if matches!(e, super::LinkError::Lockstep { .. }) {
+                        // A configuration mismatch, not an absent controller.
+                        tracing::error!("UMAC link refused: {message}; retrying with backoff");
+                    } else {
+                        tracing::warn!("UMAC not available: {message}; retrying with backoff");
+                    }
                     last_error = message;
                 }
                 nap(backoff.next_delay(), stop);

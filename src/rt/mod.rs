@@ -13,7 +13,7 @@ pub mod thread;
 pub use pacer::{monotonic_now, LockstepClock, LockstepPacer, MonotonicPacer, Pacer};
 pub use runner::{
     Cycle, CycleContext, LoopConfig, LoopEnds, LoopRunner, LoopShared, LoopSnapshot, LoopThread,
-    StepOutcome,
+    StepOutcome, LOCKSTEP_IDLE_POLL,
 };
 pub use stats::{Histogram, Percentiles, TimingStats, TimingSummary};
 pub use thread::{RtReport, RtSettings};

@@ -12,6 +12,12 @@ pub trait Pacer: Send {
     fn now(&self) -> Duration;
     /// Waits until `deadline` and returns the time of waking.
     fn sleep_until(&mut self, deadline: Duration) -> Duration;
+    /// Whether time moves only when the loop moves it (lockstep): the
+    /// runner then skips cycles that have nothing to do instead of letting
+    /// simulated time run on.
+    fn is_lockstep(&self) -> bool {
+        false
+    }
 }
 
 /// CLOCK_MONOTONIC as a duration since boot.
@@ -123,5 +129,8 @@ impl Pacer for LockstepPacer {
     fn sleep_until(&mut self, deadline: Duration) -> Duration {
         self.clock.advance_to(deadline);
         self.clock.now()
+    }
+    fn is_lockstep(&self) -> bool {
+        true
     }
 }

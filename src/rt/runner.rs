@@ -2,6 +2,12 @@
 //! commands at the cycle boundary, runs the plugged-in `Cycle` (exchange,
 //! then compute), records timing, publishes a snapshot and telemetry, counts
 //! overruns and skips whole periods. Nothing here allocates per cycle.
+//!
+//! Under a lockstep pacer a cycle that reports itself quiescent (nothing to
+//! do until a command or a link arrives) is not run: the loop waits
+//! [`LOCKSTEP_IDLE_POLL`] of wall time instead, so simulated time stands
+//! still while an operator thinks, and two runs given the same commands
+//! run the same cycles.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -10,6 +16,9 @@ use std::time::Duration;
 use super::pacer::{monotonic_now, Pacer};
 use super::stats::{TimingStats, TimingSummary};
 use super::thread::{self, RtReport, RtSettings};
+
+/// How often a quiescent lockstep loop looks for a command (wall time).
+pub const LOCKSTEP_IDLE_POLL: Duration = Duration::from_millis(1);
 
 /// What a cycle knows about its timing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -45,6 +54,11 @@ pub trait Cycle: Send {
     fn snapshot(&self, ctx: &CycleContext, out: &mut Self::Snapshot);
     /// A telemetry sample, when one is due.
     fn sample(&mut self, ctx: &CycleContext) -> Option<Self::Sample>;
+    /// Whether a cycle now would do nothing but let time pass (no command
+    /// pending aside). Consulted only under a lockstep pacer; default never.
+    fn quiescent(&self) -> bool {
+        false
+    }
 }
 
 /// What the rest of the daemon sees of the loop, through a triple buffer.
@@ -273,9 +287,20 @@ impl<C: Cycle, P: Pacer> LoopRunner<C, P> {
     /// Runs cycles until a stop is requested; returns the cycle.
     pub fn run(mut self) -> C {
         while !self.shared.stop_requested() {
+            if self.idle_in_lockstep() {
+                std::thread::sleep(LOCKSTEP_IDLE_POLL);
+                // Alive, though no cycle ran: the systemd watchdog goes on.
+                self.shared.heartbeat.fetch_add(1, Ordering::AcqRel);
+                continue;
+            }
             self.step();
         }
         self.cycle
+    }
+
+    /// Lockstep with nothing to do: no command waiting and the cycle quiescent.
+    pub fn idle_in_lockstep(&self) -> bool {
+        self.pacer.is_lockstep() && self.commands.is_empty() && self.cycle.quiescent()
     }
 
     /// Runs the loop in its own thread after the real-time setup.

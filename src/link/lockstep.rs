@@ -1,0 +1,150 @@
+//! Lockstep pacing of sim-umac's servo clock: at link set-up the gateway
+//! checks that the controller runs `SIM STEP` (sim-umac in lockstep timing;
+//! a real UMAC, or sim-umac on its wall clock, refuses it) and reads its
+//! servo period from I10; each cyclic exchange then advances the servo clock
+//! by the whole number of servo cycles that keeps the simulated time of the
+//! k-th exchange at k control periods, rounded to the nearest servo cycle.
+//!
+//! The servo rate (2258.65 Hz at the default I10 = 3713992) is not a multiple
+//! of the control rate, so the count alternates (2, 2, 3, … at 1 kHz); it is
+//! computed in exact integer arithmetic from I10 and the control period in
+//! nanoseconds, so the error never accumulates (at most half a servo period
+//! at any exchange) and two runs step identically.
+
+use std::time::Duration;
+
+use pmac_protocol::ascii::parse_number;
+
+use super::conn::Connection;
+use super::LinkError;
+
+/// I10 is the servo period in units of 1/8388608 ms.
+const I10_PER_MS: u128 = 8_388_608;
+const NS_PER_MS: u128 = 1_000_000;
+
+/// Which pacing the cyclic exchange runs under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// The controller's servo clock runs on its own (a real UMAC, or
+    /// sim-umac in realtime timing).
+    Realtime,
+    /// Each exchange advances sim-umac's servo clock by one control period
+    /// (`rt.timing = "lockstep"`).
+    Lockstep {
+        /// The control period.
+        period: Duration,
+    },
+}
+
+/// The servo cycles each lockstep exchange runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServoSteps {
+    /// Control period × 8388608 (ns).
+    num: u128,
+    /// I10 × 10⁶.
+    den: u128,
+    exchanges: u64,
+    stepped: u64,
+}
+
+impl ServoSteps {
+    /// For a controller with servo period `i10` (I10 units) and the
+    /// control period `period`; `None` when either is zero.
+    pub fn new(i10: u32, period: Duration) -> Option<Self> {
+        let ns = period.as_nanos();
+        (i10 > 0 && ns > 0).then_some(Self {
+            num: ns * I10_PER_MS,
+            den: u128::from(i10) * NS_PER_MS,
+            exchanges: 0,
+            stepped: 0,
+        })
+    }
+
+    /// Servo cycles per control cycle, on average (e.g. 2.2587 at 1 kHz).
+    pub fn ratio(&self) -> f64 {
+        self.num as f64 / self.den as f64
+    }
+
+    /// The servo cycles the next exchange must run: round(k·r) − round((k−1)·r)
+    /// for the k-th exchange, r = control period / servo period.
+    pub fn next_count(&mut self) -> u32 {
+        self.exchanges += 1;
+        let k = u128::from(self.exchanges);
+        let target = (2 * k * self.num + self.den) / (2 * self.den);
+        let target = u64::try_from(target).unwrap_or(u64::MAX);
+        let n = target.saturating_sub(self.stepped);
+        self.stepped = target;
+        u32::try_from(n).unwrap_or(u32::MAX)
+    }
+
+    /// Servo cycles run so far through this link.
+    pub fn stepped(&self) -> u64 {
+        self.stepped
+    }
+}
+
+/// Refuses lockstep against a controller that cannot step its clock, and
+/// reads its servo period. `SIM STEP 0` is a no-op for sim-umac in lockstep
+/// timing; sim-umac in realtime timing answers ERR001, a real UMAC ERR003.
+pub fn check(
+    conn: &mut Connection,
+    period: Duration,
+    timeout: Duration,
+) -> Result<ServoSteps, LinkError> {
+    let refused = |reason: String| LinkError::Lockstep { reason };
+    match conn.command("SIM STEP 0", timeout) {
+        Ok(_) => {}
+        Err(LinkError::Controller { error, .. }) => {
+            let why = if error.contains("ERR001") {
+                "it is sim-umac with its servo clock on wall time; start it with `--timing lockstep`"
+            } else {
+                "it does not know the sim-only SIM commands: a real UMAC cannot be stepped"
+            };
+            return Err(refused(format!(
+                "the controller answered `SIM STEP 0` with {error}: {why}"
+            )));
+        }
+        Err(e) => return Err(e),
+    }
+    let text = conn.command("I10", timeout)?;
+    let i10 = parse_number(text.trim().as_bytes())
+        .ok()
+        .map(|n| n.as_f64())
+        .filter(|v| v.is_finite() && *v >= 1.0 && *v <= f64::from(u32::MAX) && v.fract() == 0.0)
+        .ok_or_else(|| LinkError::UnexpectedReply {
+            request: "I10".into(),
+            detail: format!("{text:?} is not a servo period (a positive integer)"),
+        })?;
+    ServoSteps::new(i10 as u32, period)
+        .ok_or_else(|| refused(format!("control period {period:?} cannot be stepped")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_servo_clock_averages_exactly_one_control_period() {
+        // I10 = 3713992: 2258.65 Hz against a 1 kHz loop.
+        let mut s = ServoSteps::new(3_713_992, Duration::from_millis(1)).unwrap();
+        let counts: Vec<u32> = (0..8).map(|_| s.next_count()).collect();
+        assert_eq!(counts, [2, 3, 2, 2, 2, 3, 2, 2]);
+        for _ in 8..1_000_000 {
+            s.next_count();
+        }
+        // 10⁶ control periods = 1000 s = 2 258 650.6… servo cycles.
+        let exact: f64 = 1e6 * 8_388_608.0 / 3_713_992.0;
+        assert_eq!(s.stepped(), exact.round() as u64);
+        assert!((s.ratio() - 2.258_65).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_servo_rate_below_the_control_rate_skips_steps() {
+        // 5 kHz control against 2.26 kHz servo: some exchanges run no cycle.
+        let mut s = ServoSteps::new(3_713_992, Duration::from_micros(200)).unwrap();
+        let counts: Vec<u32> = (0..10).map(|_| s.next_count()).collect();
+        assert!(counts.contains(&0) && counts.iter().all(|&n| n <= 1));
+        assert_eq!(counts.iter().sum::<u32>(), 5); // round(10 × 0.4517)
+        assert!(ServoSteps::new(0, Duration::from_millis(1)).is_none());
+    }
+}
