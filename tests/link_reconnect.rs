@@ -7,7 +7,7 @@ use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use hcm_gateway::config::Config;
-use hcm_gateway::link::{AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, LinkSupervisor};
+use hcm_gateway::link::{CycleOutcome, LinkCycle, LinkOutputs, LinkPort, LinkSupervisor};
 use sim_umac::{SimConfig, SimHandle, TimingMode};
 
 fn sim_at(addr: SocketAddr) -> SimHandle {
@@ -21,7 +21,7 @@ fn open_fds() -> usize {
     std::fs::read_dir("/proc/self/fd").unwrap().count()
 }
 
-fn wait_for_link(port: &mut LinkPort) -> Box<AsciiCycle> {
+fn wait_for_link(port: &mut LinkPort) -> Box<LinkCycle> {
     let end = Instant::now() + Duration::from_secs(5);
     loop {
         if let Some(link) = port.take() {

@@ -133,37 +133,59 @@ fn the_daemon_notifies_systemd_and_stops_cleanly_on_sigterm() {
     sim.shutdown();
 }
 
+/// `rt.timing = "lockstep"` against a controller on its own clock (here
+/// sim-umac in realtime timing; a real UMAC alike): the daemon runs, but
+/// the link is refused at set-up with an error naming `rt.timing`.
 #[test]
-fn modes_not_built_yet_are_refused_at_start() {
+fn lockstep_against_a_controller_on_its_own_clock_is_refused_at_link_set_up() {
+    let mut sim_config = SimConfig::shipped();
+    sim_config.file.server.listen = "127.0.0.1:0".parse().unwrap();
+    sim_config.file.timing.mode = TimingMode::Realtime;
+    let sim = sim_umac::spawn(sim_config).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let shipped = std::fs::read_to_string(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml"),
     )
     .unwrap()
-    .replace("dip = \"trajectory-dip.toml\"", "");
-    for (from, to, says) in [
-        (
-            "cyclic_mode = \"ascii\"",
-            "cyclic_mode = \"dpram\"",
-            "umac.cyclic_mode",
-        ),
-        (
-            "timing = \"realtime\"",
-            "timing = \"lockstep\"",
-            "rt.timing",
-        ),
-    ] {
-        let config = dir.path().join("gw.toml");
-        std::fs::write(&config, shipped.replace(from, to)).unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
-            .args(["run", "--config"])
-            .arg(&config)
-            .arg("--socket")
-            .arg(dir.path().join("gw.sock"))
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(1));
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(says) && err.contains("not supported"), "{err}");
-    }
+    .replace("dip = \"trajectory-dip.toml\"", "")
+    .replace(
+        "address = \"127.0.0.1:1025\"",
+        &format!("address = \"{}\"", sim.local_addr()),
+    )
+    .replace("mlockall = true", "mlockall = false")
+    .replace("timing = \"realtime\"", "timing = \"lockstep\"");
+    let config = dir.path().join("gw.toml");
+    std::fs::write(&config, shipped).unwrap();
+    let log = dir.path().join("daemon.log");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+        .args(["--log-format", "journal", "run", "--config"])
+        .arg(&config)
+        .arg("--socket")
+        .arg(dir.path().join("gw.sock"))
+        .env_remove("NOTIFY_SOCKET")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let end = Instant::now() + Duration::from_secs(10);
+    let refused = loop {
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        if let Some(line) = text.lines().find(|l| l.contains("UMAC link refused")) {
+            break line.to_string();
+        }
+        assert!(Instant::now() < end, "no refusal logged:\n{text}");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "daemon exited:\n{text}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(
+        refused.contains("rt.timing = \"lockstep\"") && refused.contains("ERR001"),
+        "{refused}"
+    );
+    // SAFETY: kill(2) on the child this test spawned.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    assert!(child.wait().unwrap().success());
+    sim.shutdown();
 }

@@ -1,14 +1,14 @@
 //! A whole gateway cycle allocates nothing: the UMAC exchange against
 //! sim-umac, the encoder unwrap, the paper's ABSMC+NDO with its estimator,
 //! the safety check, the snapshot and telemetry, counted with a global
-//! allocator while the machine is enabled and holding.
+//! allocator while the machine is enabled and holding, in both cyclic modes.
 
 #[path = "support/counting_alloc.rs"]
 mod counting_alloc;
 
 use std::time::{Duration, Instant};
 
-use hcm_gateway::config::Config;
+use hcm_gateway::config::{Config, CyclicMode};
 use hcm_gateway::daemon::cycle::{ControllerSwap, GatewayCycle, LoopCommand, LoopState};
 use hcm_gateway::daemon::paper::PaperController;
 use hcm_gateway::link::LinkSupervisor;
@@ -18,6 +18,15 @@ use sim_umac::{SimConfig, TimingMode};
 
 #[test]
 fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
+    gateway_cycles_allocate_nothing(CyclicMode::Ascii);
+}
+
+#[test]
+fn a_gateway_cycle_in_dpram_mode_allocates_nothing() {
+    gateway_cycles_allocate_nothing(CyclicMode::Dpram);
+}
+
+fn gateway_cycles_allocate_nothing(mode: CyclicMode) {
     let mut sim_config = SimConfig::shipped();
     sim_config.file.server.listen = "127.0.0.1:0".parse().unwrap();
     sim_config.file.timing.mode = TimingMode::Realtime;
@@ -29,6 +38,7 @@ fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
     config.umac.exchange_deadline_us = 1800;
     config.umac.missed_cycle_limit = 50;
     config.rt.rate_hz = 500;
+    config.umac.cyclic_mode = mode;
     config.trajectories.clear();
 
     let hcm = hcm_model::HcmConfig::shipped();
@@ -79,7 +89,7 @@ fn a_gateway_cycle_with_the_paper_controller_allocates_nothing() {
             runner.step();
         }
     });
-    assert_eq!(n, 0, "300 gateway cycles allocated {n} times");
+    assert_eq!(n, 0, "300 gateway cycles ({mode:?}) allocated {n} times");
     counting_alloc::assert_counter_works();
     let snap = ends.snapshot.read();
     assert_eq!(

@@ -70,15 +70,6 @@ impl Gateway {
         trajectories: Vec<Box<dyn Trajectory>>,
         factory: ControllerFactory,
     ) -> std::io::Result<Self> {
-        let unsupported = |what: &str| {
-            Err(std::io::Error::new(
-                std::io::ErrorKind::Unsupported,
-                format!("{what} is not supported by this build yet"),
-            ))
-        };
-        if config.umac.cyclic_mode == crate::config::CyclicMode::Dpram {
-            return unsupported("umac.cyclic_mode = \"dpram\" (use \"ascii\")");
-        }
         if trajectories.len() != config.trajectories.len() {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidInput,

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use crate::config::{Config, Timing, AXES};
 use crate::link::{
-    dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback, RawProgress,
+    dac_from_volts, CycleOutcome, LinkCycle, LinkOutputs, LinkPort, RawFeedback, RawProgress,
     RawReply,
 };
 use crate::rt::{Cycle, CycleContext};
@@ -169,7 +169,7 @@ impl EncoderUnwrap {
 /// The gateway cycle.
 pub struct GatewayCycle {
     port: LinkPort,
-    link: Option<Box<AsciiCycle>>,
+    link: Option<Box<LinkCycle>>,
     safety: Safety,
     controller: Box<dyn LoopController>,
     trajectories: Vec<Box<dyn Trajectory>>,

@@ -88,8 +88,47 @@ pub fn dac_from_volts(volts: f64) -> i16 {
     (volts / 10.0 * 32767.0).round().clamp(-32767.0, 32767.0) as i16
 }
 
+/// Sends (or keeps waiting for) a raw command line on a connection with no
+/// cyclic request in flight; `raw_in_flight` tracks it across cycles.
+/// Allocation-free.
+pub(crate) fn raw_command(
+    conn: &mut Connection,
+    raw_in_flight: &mut bool,
+    command: &[u8],
+    deadline: Instant,
+) -> Result<RawProgress, LinkError> {
+    if !conn.in_flight() {
+        let request =
+            Request::get_response(command).map_err(|e| LinkError::Protocol(e.to_string()))?;
+        conn.begin(&request)?;
+        *raw_in_flight = true;
+    }
+    match conn.wait(deadline)? {
+        Progress::Pending => Ok(RawProgress::Pending),
+        Progress::Complete(done) => {
+            *raw_in_flight = false;
+            let text = done
+                .text(conn.reply())
+                .ok_or_else(|| LinkError::Protocol("raw reply is not text".into()))?;
+            let mut reply = RawReply::new();
+            if let Some(error) = text.error() {
+                reply.ok = false;
+                let _ = std::fmt::Write::write_fmt(&mut reply, format_args!("{error}"));
+            } else {
+                for (i, line) in text.lines().enumerate() {
+                    if i > 0 {
+                        reply.push(b"\n");
+                    }
+                    reply.push(line);
+                }
+            }
+            Ok(RawProgress::Done(reply))
+        }
+    }
+}
+
 /// `n` in decimal, in `buf` (allocation-free).
-fn decimal(mut n: u32, buf: &mut [u8; 10]) -> &str {
+pub(crate) fn decimal(mut n: u32, buf: &mut [u8; 10]) -> &str {
     let mut at = buf.len();
     loop {
         at -= 1;
@@ -196,34 +235,7 @@ impl AsciiCycle {
                 Progress::Complete(_) => self.missed = 0,
             }
         }
-        if !self.conn.in_flight() {
-            let request =
-                Request::get_response(command).map_err(|e| LinkError::Protocol(e.to_string()))?;
-            self.conn.begin(&request)?;
-            self.raw_in_flight = true;
-        }
-        match self.conn.wait(deadline)? {
-            Progress::Pending => Ok(RawProgress::Pending),
-            Progress::Complete(done) => {
-                self.raw_in_flight = false;
-                let text = done
-                    .text(self.conn.reply())
-                    .ok_or_else(|| LinkError::Protocol("raw reply is not text".into()))?;
-                let mut reply = RawReply::new();
-                if let Some(error) = text.error() {
-                    reply.ok = false;
-                    let _ = std::fmt::Write::write_fmt(&mut reply, format_args!("{error}"));
-                } else {
-                    for (i, line) in text.lines().enumerate() {
-                        if i > 0 {
-                            reply.push(b"\n");
-                        }
-                        reply.push(line);
-                    }
-                }
-                Ok(RawProgress::Done(reply))
-            }
-        }
+        raw_command(&mut self.conn, &mut self.raw_in_flight, command, deadline)
     }
 
     /// One cycle: sends this cycle's outputs (unless the last request is

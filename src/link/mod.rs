@@ -1,12 +1,16 @@
 //! The link to the UMAC: a blocking connection with one request in flight
 //! (`conn`), the M-variable map of the eight axes (`mvars`), the set-up
 //! handshake (`setup`: FLUSH, I3/I6, identify, definitions, take-over) and
-//! the ASCII cyclic exchange (`cyclic`: one GETRESPONSE per cycle writing the
-//! DACs and reading encoders, currents and flags).
+//! the cyclic exchange of either mode behind one enum (`mode`): ASCII
+//! (`cyclic`: one GETRESPONSE per cycle writing the DACs and reading
+//! encoders, currents and flags) or DPRAM (`dpram`: SETMEM / GETMEM of fixed
+//! blocks moved by a PLC); lockstep pacing of sim-umac (`lockstep`).
 
 pub mod conn;
 pub mod cyclic;
+pub mod dpram;
 pub mod lockstep;
+pub mod mode;
 pub mod mvars;
 pub mod setup;
 pub mod supervisor;
@@ -19,7 +23,9 @@ pub use conn::{Connection, Progress};
 pub use cyclic::{
     dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, RawFeedback, RawProgress, RawReply,
 };
+pub use dpram::DpramCycle;
 pub use lockstep::{Pacing, ServoSteps};
+pub use mode::LinkCycle;
 pub use mvars::AxisVars;
 pub use setup::{establish, establish_paced, Identity, Session};
 pub use supervisor::{Backoff, LinkPort, LinkStats, LinkSupervisor};

@@ -2,7 +2,9 @@
 //! have been power-cycled: connect with a timeout, FLUSH, `I3=2 I6=1`,
 //! identify (`VER`, `CID`, refusing an unknown card), define each axis's
 //! M-variables and take its channel over (motor servo off, DAC zero,
-//! amplifier off); in lockstep pacing, check that the controller steps its
+//! amplifier off), then download the cyclic mode's PLC (the ascii mode's
+//! heartbeat watchdog, or the dpram mode's block mover with its watchdog);
+//! in lockstep pacing, check that the controller steps its
 //! servo clock on `SIM STEP` and read its servo period.
 
 use std::net::SocketAddr;
@@ -14,7 +16,7 @@ use super::conn::Connection;
 use super::lockstep::{self, Pacing, ServoSteps};
 use super::mvars::AxisVars;
 use super::LinkError;
-use crate::config::{AxisConfig, UmacConfig};
+use crate::config::{AxisConfig, CyclicMode, UmacConfig};
 
 /// Longest set-up command line sent (well inside the controller's buffer).
 const SETUP_LINE: usize = 240;
@@ -34,6 +36,8 @@ pub struct Session {
     pub axes: Vec<AxisVars>,
     /// In lockstep pacing: the servo cycles each exchange runs.
     pub steps: Option<ServoSteps>,
+    /// The cyclic mode the controller was set up for.
+    pub mode: CyclicMode,
 }
 
 /// Connects and sets up the controller for realtime pacing. Every step has
@@ -98,8 +102,15 @@ pub fn establish_paced(
     for line in join_lines(&words, SETUP_LINE) {
         conn.command(&line, timeout)?;
     }
-    for line in super::watchdog::program(&vars) {
-        conn.command(&line, timeout)?;
+    match umac.cyclic_mode {
+        CyclicMode::Ascii => {
+            for line in super::watchdog::program(&vars) {
+                conn.command(&line, timeout)?;
+            }
+        }
+        CyclicMode::Dpram => {
+            super::dpram::set_up(&mut conn, axes, &vars, steps.is_some(), timeout)?;
+        }
     }
     tracing::info!(
         %addr,
@@ -113,11 +124,12 @@ pub fn establish_paced(
         identity: Identity { cid, version },
         axes: vars,
         steps,
+        mode: umac.cyclic_mode,
     })
 }
 
 /// Joins words with spaces into lines of at most `limit` bytes.
-fn join_lines(words: &[String], limit: usize) -> Vec<String> {
+pub(crate) fn join_lines(words: &[String], limit: usize) -> Vec<String> {
     let mut lines = Vec::new();
     let mut line = String::new();
     for w in words {

@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::cyclic::AsciiCycle;
 use super::lockstep::Pacing;
+use super::mode::LinkCycle;
 use super::setup::establish_paced;
 use crate::config::{AxisConfig, UmacConfig};
 
@@ -42,8 +42,8 @@ impl Backoff {
 
 /// The loop's end: new links arrive here, dead ones go back.
 pub struct LinkPort {
-    incoming: rtrb::Consumer<Box<AsciiCycle>>,
-    returned: rtrb::Producer<Box<AsciiCycle>>,
+    incoming: rtrb::Consumer<Box<LinkCycle>>,
+    returned: rtrb::Producer<Box<LinkCycle>>,
 }
 
 impl LinkPort {
@@ -53,11 +53,11 @@ impl LinkPort {
     }
 
     /// A newly set-up link, if one is waiting. Allocation-free.
-    pub fn take(&mut self) -> Option<Box<AsciiCycle>> {
+    pub fn take(&mut self) -> Option<Box<LinkCycle>> {
         self.incoming.pop().ok()
     }
     /// Hands a failed link back to be closed off the real-time thread.
-    pub fn give_back(&mut self, link: Box<AsciiCycle>) {
+    pub fn give_back(&mut self, link: Box<LinkCycle>) {
         // The ring holds one link and the supervisor sends a new one only
         // after taking the old one back, so there is always room.
         let _ = self.returned.push(link);
@@ -150,8 +150,8 @@ fn supervise(
     umac: &UmacConfig,
     axes: &[AxisConfig],
     pacing: Pacing,
-    mut to_loop: rtrb::Producer<Box<AsciiCycle>>,
-    mut from_loop: rtrb::Consumer<Box<AsciiCycle>>,
+    mut to_loop: rtrb::Producer<Box<LinkCycle>>,
+    mut from_loop: rtrb::Consumer<Box<LinkCycle>>,
     stop: &AtomicBool,
     stats: &LinkStats,
 ) {
@@ -179,7 +179,7 @@ fn supervise(
                 stats.connections.fetch_add(1, Ordering::Relaxed);
                 backoff.reset();
                 last_error.clear();
-                if to_loop.push(Box::new(AsciiCycle::new(session))).is_ok() {
+                if to_loop.push(Box::new(LinkCycle::new(session))).is_ok() {
                     loop_has_link = true;
                 }
             }

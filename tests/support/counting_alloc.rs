@@ -1,25 +1,25 @@
 //! A counting global allocator for tests that prove code allocates nothing:
 //! it counts allocations and frees made on a thread while that thread is
-//! armed (other threads, e.g. a simulator's, are not counted).
+//! armed (other threads, e.g. a simulator's or another test's, are not
+//! counted: the count is per thread too).
 
 #![allow(dead_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
 thread_local! {
-    // Const-initialised, no destructor: reading it never allocates.
+    // Const-initialised, no destructor: reading them never allocates.
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn count() {
-    if ARMED.with(|a| a.get()) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    // `try_with`: allocations while the thread is being torn down are not ours.
+    if ARMED.try_with(Cell::get).unwrap_or(false) {
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
     }
 }
 
@@ -48,11 +48,11 @@ static GLOBAL: Counting = Counting;
 
 /// Allocations and frees made on this thread while running `f`.
 pub fn allocations_in(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.with(Cell::get);
     ARMED.with(|a| a.set(true));
     f();
     ARMED.with(|a| a.set(false));
-    ALLOCATIONS.load(Ordering::Relaxed) - before
+    ALLOCATIONS.with(Cell::get) - before
 }
 
 /// Fails unless the counter sees an allocation (else a zero proves nothing).

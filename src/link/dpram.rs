@@ -1,0 +1,523 @@
+//! The DPRAM cyclic exchange (`umac.cyclic_mode = "dpram"`): at set-up the
+//! gateway defines M-variables over two fixed DPRAM blocks and downloads
+//! PLC 0, which every scan checks the host's heartbeat (the watchdog),
+//! copies the host's output block into the DAC and amplifier-enable
+//! registers (only while the heartbeat is fresh; zeroes them once it is
+//! stale), and copies encoders, flag words and ADCs into the feedback block
+//! between two copies of a sequence number. Each cycle the host then writes
+//! its output block with one SETMEM (heartbeat included), in lockstep steps
+//! the servo clock with one GETRESPONSE `SIM STEP n`, and reads the feedback
+//! block with one GETMEM: two requests per cycle (three in lockstep), one in
+//! flight at a time, buffers allocated at set-up.
+//!
+//! Layout (PMAC address A is host bytes 4·(A − $060000), one little-endian
+//! 32-bit word; Y:A its low 16 bits, X:A its high 16 bits):
+//!
+//! | words | host bytes | what |
+//! |---|---|---|
+//! | $060400 + i (i = 0..7, axis order) | 0x1000 + 4i | Y: DAC (16 bits, signed); X: amplifier enable (0/1) |
+//! | $060408 | 0x1020 | heartbeat (DP, the host changes it every cycle) |
+//! | $060410 | 0x1040 | sequence number, written **last** by the PLC |
+//! | $060411 + i | 0x1044 + 4i | encoder counter (DP: the 24-bit count sign-extended to 32) |
+//! | $060419 + i | 0x1064 + 4i | channel flag word (DP, bits 0–23) |
+//! | $060421 + i | 0x1084 + 4i | Y: ADC A (16 bits, signed) |
+//! | $060429 | 0x10A4 | sequence number, written **first** by the PLC |
+//!
+//! Coherence: the PLC writes the closing sequence word first and the
+//! opening one last, the host reads the block in ascending address order,
+//! so equal sequence words mean no word of a later scan was read (a torn
+//! read is read again within the deadline). A sequence number of 0 means
+//! the PLC has not run yet.
+
+use std::time::{Duration, Instant};
+
+use pmac_protocol::ascii::CommandLine;
+use pmac_protocol::{dpram, Completed, Request};
+
+use super::conn::{Connection, Progress};
+use super::cyclic::{decimal, raw_command, CycleOutcome, LinkOutputs, RawFeedback, RawProgress};
+use super::lockstep::ServoSteps;
+use super::mvars::AxisVars;
+use super::setup::Session;
+use super::watchdog;
+use super::LinkError;
+use crate::config::{AxisConfig, AXES};
+
+/// First word of the host's output block.
+pub const OUTPUT_BLOCK: u32 = 0x06_0400;
+/// The heartbeat word (after the eight axis words).
+pub const HEARTBEAT_WORD: u32 = OUTPUT_BLOCK + AXES as u32;
+/// First word of the feedback block.
+pub const FEEDBACK_BLOCK: u32 = 0x06_0410;
+/// Words of the output block: one per axis and the heartbeat.
+pub const OUTPUT_WORDS: usize = AXES + 1;
+/// Words of the feedback block: two sequence words around encoders, flags
+/// and ADCs.
+pub const FEEDBACK_WORDS: usize = 2 + 3 * AXES;
+const OUTPUT_BYTES: usize = 4 * OUTPUT_WORDS;
+const FEEDBACK_BYTES: usize = 4 * FEEDBACK_WORDS;
+/// The PLC program that moves the blocks.
+pub const PLC: u8 = 0;
+/// Offsets in each axis's M-variable block of its DPRAM M-variables:
+/// DAC, amplifier enable, encoder, flags, ADC.
+const AXIS_MVARS: [u32; 5] = [60, 61, 62, 63, 64];
+/// Offsets in the first axis's block of the heartbeat and the two
+/// sequence words.
+const GLOBAL_MVARS: [u32; 3] = [90, 91, 92];
+/// Most sequence numbers before wrapping (never 0).
+const SEQUENCE_WRAP: u32 = 8_000_000;
+/// Longest set-up line sent.
+const SETUP_LINE: usize = 200;
+
+/// The M-variables over DPRAM and the PLC that moves the blocks.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DpramMap {
+    /// Definition lines (`M160->Y:$060400,0,16,S`, …).
+    pub definitions: Vec<String>,
+    /// The online commands that download and start PLC 0.
+    pub program: Vec<String>,
+}
+
+fn word_hex(addr: u32) -> String {
+    format!("${addr:06X}")
+}
+
+impl DpramMap {
+    /// For the configured axes (their M-variable blocks) and their register
+    /// M-variables.
+    pub fn new(axes: &[AxisConfig], vars: &[AxisVars]) -> Self {
+        let first = axes.first().map_or(100, AxisConfig::mvar_base);
+        let [hb, seq_open, seq_close] = GLOBAL_MVARS.map(|k| format!("M{}", first + k));
+        let mut definitions = vec![
+            format!("{hb}->DP:{}", word_hex(HEARTBEAT_WORD)),
+            format!("{seq_open}->DP:{}", word_hex(FEEDBACK_BLOCK)),
+            format!(
+                "{seq_close}->DP:{}",
+                word_hex(FEEDBACK_BLOCK + FEEDBACK_WORDS as u32 - 1)
+            ),
+        ];
+        let mut outputs = Vec::new();
+        let mut feedback = Vec::new();
+        for (i, (axis, v)) in axes.iter().zip(vars).enumerate() {
+            let [dac, ena, enc, flags, adc] =
+                AXIS_MVARS.map(|k| format!("M{}", axis.mvar_base() + k));
+            let i = i as u32;
+            let out = word_hex(OUTPUT_BLOCK + i);
+            definitions.push(format!("{dac}->Y:{out},0,16,S"));
+            definitions.push(format!("{ena}->X:{out},0,16,U"));
+            definitions.push(format!("{enc}->DP:{}", word_hex(FEEDBACK_BLOCK + 1 + i)));
+            definitions.push(format!(
+                "{flags}->DP:{}",
+                word_hex(FEEDBACK_BLOCK + 1 + AXES as u32 + i)
+            ));
+            definitions.push(format!(
+                "{adc}->Y:{},0,16,S",
+                word_hex(FEEDBACK_BLOCK + 1 + 2 * AXES as u32 + i)
+            ));
+            outputs.push(format!("{}={dac} {}={ena}", v.dac, v.amp_enable));
+            feedback.push(format!(
+                "{enc}={} {flags}={} {adc}={}",
+                v.encoder, v.flags, v.adc
+            ));
+        }
+        let mut program = vec![
+            // The ascii mode's watchdog would zero what this PLC writes.
+            format!("DISABLE PLC {}", watchdog::PLC),
+            format!("OPEN PLC {PLC} CLEAR"),
+        ];
+        program.extend(watchdog::statements(vars, &hb, &join(&outputs, SETUP_LINE)));
+        program.push(format!("P1003 = P1003 % {SEQUENCE_WRAP} + 1"));
+        program.push(format!("{seq_close} = P1003"));
+        program.extend(join(&feedback, SETUP_LINE));
+        program.push(format!("{seq_open} = P1003"));
+        program.push("CLOSE".into());
+        // PLC 0 runs with I5 bit 0; bit 1 kept for other background PLCs.
+        program.push(format!("I5=3 ENABLE PLC {PLC}"));
+        Self {
+            definitions: join(&definitions, SETUP_LINE),
+            program,
+        }
+    }
+}
+
+fn join(words: &[String], limit: usize) -> Vec<String> {
+    super::setup::join_lines(words, limit)
+}
+
+/// Sets the controller up for the DPRAM exchange: the M-variables, a zeroed
+/// output block (nothing stale is copied to the DACs), PLC 0; in realtime
+/// pacing waits for the PLC's first feedback block.
+pub fn set_up(
+    conn: &mut Connection,
+    axes: &[AxisConfig],
+    vars: &[AxisVars],
+    lockstep: bool,
+    timeout: Duration,
+) -> Result<(), LinkError> {
+    let map = DpramMap::new(axes, vars);
+    for line in &map.definitions {
+        conn.command(line, timeout)?;
+    }
+    let zero = [0u8; OUTPUT_BYTES];
+    set_mem(conn, OUTPUT_BLOCK, &zero, timeout)?;
+    for line in &map.program {
+        conn.command(line, timeout)?;
+    }
+    if lockstep {
+        // The PLC runs with the first SIM STEP.
+        return Ok(());
+    }
+    let end = Instant::now() + timeout;
+    let offset = offset_of(FEEDBACK_BLOCK)?;
+    loop {
+        let request = Request::<&[u8]>::get_mem(offset, FEEDBACK_BYTES as u16)
+            .map_err(|e| LinkError::Protocol(e.to_string()))?;
+        conn.transact(&request, timeout)?;
+        if let Ok(Some(_)) = decode_feedback(conn.reply()) {
+            return Ok(());
+        }
+        if Instant::now() > end {
+            return Err(LinkError::UnexpectedReply {
+                request: "GETMEM of the DPRAM feedback block".into(),
+                detail: format!(
+                    "PLC {PLC} has not written it within {timeout:?} (is I5 bit 0 set?)"
+                ),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn offset_of(addr: u32) -> Result<u16, LinkError> {
+    dpram::byte_offset(addr).ok_or_else(|| {
+        LinkError::Protocol(format!(
+            "DPRAM address ${addr:06X} is outside what wValue can carry"
+        ))
+    })
+}
+
+fn set_mem(
+    conn: &mut Connection,
+    addr: u32,
+    bytes: &[u8],
+    timeout: Duration,
+) -> Result<(), LinkError> {
+    let request = Request::set_mem(offset_of(addr)?, bytes)
+        .map_err(|e| LinkError::Protocol(e.to_string()))?;
+    match conn.transact(&request, timeout)? {
+        Completed::Byte(_) => Ok(()),
+        other => Err(LinkError::UnexpectedReply {
+            request: "SETMEM".into(),
+            detail: format!("{other:?}"),
+        }),
+    }
+}
+
+/// A torn feedback block: the sequence words differ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Torn {
+    pub opening: i32,
+    pub closing: i32,
+}
+
+fn word(bytes: &[u8], i: usize) -> i32 {
+    let mut w = [0u8; 4];
+    w.copy_from_slice(&bytes[4 * i..4 * i + 4]);
+    i32::from_le_bytes(w)
+}
+
+/// The feedback block's contents: `Ok(None)` before the PLC's first scan,
+/// `Err(Torn)` for a read that straddled a scan. `bytes` must hold the
+/// whole block (shorter is `Ok(None)`).
+pub fn decode_feedback(bytes: &[u8]) -> Result<Option<RawFeedback>, Torn> {
+    if bytes.len() < FEEDBACK_BYTES {
+        return Ok(None);
+    }
+    let opening = word(bytes, 0);
+    let closing = word(bytes, FEEDBACK_WORDS - 1);
+    if opening != closing {
+        return Err(Torn { opening, closing });
+    }
+    if opening == 0 {
+        return Ok(None);
+    }
+    let mut fb = RawFeedback::default();
+    for axis in 0..AXES {
+        fb.encoder[axis] = word(bytes, 1 + axis);
+        fb.flags[axis] = word(bytes, 1 + AXES + axis) as u32;
+        fb.adc[axis] = word(bytes, 1 + 2 * AXES + axis) as i16;
+    }
+    Ok(Some(fb))
+}
+
+/// The output block for `outputs` and `heartbeat`.
+pub fn encode_outputs(outputs: &LinkOutputs, heartbeat: i32, out: &mut [u8; OUTPUT_BYTES]) {
+    for axis in 0..AXES {
+        let low = outputs.dac[axis] as u16;
+        let high = u16::from(outputs.amp_enable[axis]);
+        let w = u32::from(low) | (u32::from(high) << 16);
+        out[4 * axis..4 * axis + 4].copy_from_slice(&w.to_le_bytes());
+    }
+    out[4 * AXES..].copy_from_slice(&heartbeat.to_le_bytes());
+}
+
+/// Where a cycle's request sequence stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// Nothing in flight: the next cycle starts with SETMEM.
+    Idle,
+    SetMem,
+    Step,
+    GetMem,
+}
+
+/// The DPRAM cyclic exchange on a set-up session.
+#[derive(Debug)]
+pub struct DpramCycle {
+    conn: Connection,
+    phase: Phase,
+    out: [u8; OUTPUT_BYTES],
+    step_line: Vec<u8>,
+    output_offset: u16,
+    feedback_offset: u16,
+    missed: u32,
+    raw_in_flight: bool,
+    heartbeat: i32,
+    steps: Option<ServoSteps>,
+    torn_reads: u64,
+}
+
+impl DpramCycle {
+    pub fn new(session: Session) -> Self {
+        Self {
+            conn: session.conn,
+            phase: Phase::Idle,
+            out: [0; OUTPUT_BYTES],
+            step_line: Vec::with_capacity(32),
+            // Both are DPRAM addresses well inside what wValue carries.
+            output_offset: dpram::byte_offset(OUTPUT_BLOCK).unwrap_or(0),
+            feedback_offset: dpram::byte_offset(FEEDBACK_BLOCK).unwrap_or(0),
+            missed: 0,
+            raw_in_flight: false,
+            heartbeat: 0,
+            steps: session.steps,
+            torn_reads: 0,
+        }
+    }
+
+    /// Whether each exchange steps sim-umac's servo clock.
+    pub fn is_lockstep(&self) -> bool {
+        self.steps.is_some()
+    }
+
+    /// Consecutive missed cycles so far.
+    pub fn missed(&self) -> u32 {
+        self.missed
+    }
+
+    /// Feedback blocks read again because a PLC scan tore them.
+    pub fn torn_reads(&self) -> u64 {
+        self.torn_reads
+    }
+
+    /// The connection.
+    pub fn connection(&mut self) -> &mut Connection {
+        &mut self.conn
+    }
+
+    fn begin_get(&mut self) -> Result<(), LinkError> {
+        let request = Request::<&[u8]>::get_mem(self.feedback_offset, FEEDBACK_BYTES as u16)
+            .map_err(|e| LinkError::Protocol(e.to_string()))?;
+        self.conn.begin(&request)?;
+        self.phase = Phase::GetMem;
+        Ok(())
+    }
+
+    fn begin_step(&mut self, steps: &mut ServoSteps) -> Result<(), LinkError> {
+        let batch = |e: pmac_protocol::ascii::BatchError| LinkError::Protocol(e.to_string());
+        let mut digits = [0u8; 10];
+        let mut line = CommandLine::new(&mut self.step_line, 32);
+        line.command("SIM").map_err(batch)?;
+        line.command("STEP").map_err(batch)?;
+        line.command(decimal(steps.next_count(), &mut digits))
+            .map_err(batch)?;
+        let request = Request::get_response(line.as_bytes())
+            .map_err(|e| LinkError::Protocol(e.to_string()))?;
+        self.conn.begin(&request)?;
+        self.phase = Phase::Step;
+        Ok(())
+    }
+
+    /// One cycle: SETMEM of the outputs (unless an earlier cycle's sequence
+    /// is still under way: it is continued where it stands), in lockstep
+    /// `SIM STEP n`, GETMEM of the feedback; all within `deadline`.
+    pub fn exchange(
+        &mut self,
+        outputs: &LinkOutputs,
+        deadline: Instant,
+    ) -> Result<CycleOutcome, LinkError> {
+        if self.raw_in_flight {
+            return Err(LinkError::Busy {
+                in_flight: "a raw command".into(),
+            });
+        }
+        if self.phase == Phase::Idle {
+            self.heartbeat = self.heartbeat % 8_000_000 + 1;
+            encode_outputs(outputs, self.heartbeat, &mut self.out);
+            let request = Request::set_mem(self.output_offset, &self.out[..])
+                .map_err(|e| LinkError::Protocol(e.to_string()))?;
+            self.conn.begin(&request)?;
+            self.phase = Phase::SetMem;
+        }
+        loop {
+            let done = match self.conn.wait(deadline)? {
+                Progress::Complete(done) => done,
+                Progress::Pending if self.steps.is_some() => {
+                    return Err(LinkError::LockstepStalled)
+                }
+                Progress::Pending => {
+                    self.missed = self.missed.saturating_add(1);
+                    return Ok(CycleOutcome::Missed {
+                        consecutive: self.missed,
+                    });
+                }
+            };
+            match self.phase {
+                Phase::SetMem => {
+                    expect_byte(&done, "SETMEM of the DPRAM output block")?;
+                    match self.steps.take() {
+                        Some(mut steps) => {
+                            let begun = self.begin_step(&mut steps);
+                            self.steps = Some(steps);
+                            begun?;
+                        }
+                        None => self.begin_get()?,
+                    }
+                }
+                Phase::Step => {
+                    let text = done
+                        .text(self.conn.reply())
+                        .ok_or_else(|| LinkError::Protocol("SIM STEP reply is not text".into()))?;
+                    if let Some(error) = text.error() {
+                        return Err(LinkError::Controller {
+                            command: "SIM STEP".into(),
+                            error: error.to_string(),
+                        });
+                    }
+                    self.begin_get()?;
+                }
+                Phase::GetMem => {
+                    if !matches!(done, Completed::Memory(n) if n == FEEDBACK_BYTES) {
+                        return Err(LinkError::UnexpectedReply {
+                            request: "GETMEM of the DPRAM feedback block".into(),
+                            detail: format!("{done:?}"),
+                        });
+                    }
+                    match decode_feedback(self.conn.reply()) {
+                        Ok(Some(fb)) => {
+                            self.phase = Phase::Idle;
+                            self.missed = 0;
+                            return Ok(CycleOutcome::Fresh(fb));
+                        }
+                        Ok(None) => {
+                            // The PLC has not scanned yet (lockstep with a
+                            // first step of no servo cycle).
+                            self.phase = Phase::Idle;
+                            self.missed = self.missed.saturating_add(1);
+                            return Ok(CycleOutcome::Missed {
+                                consecutive: self.missed,
+                            });
+                        }
+                        Err(_) => {
+                            self.torn_reads += 1;
+                            self.begin_get()?;
+                        }
+                    }
+                }
+                Phase::Idle => {
+                    return Err(LinkError::Protocol("no DPRAM request in flight".into()))
+                }
+            }
+        }
+    }
+
+    /// Sends (or keeps waiting for) a raw command line in a cycle of its
+    /// own; a cyclic sequence under way is finished first (its result
+    /// dropped). Allocation-free.
+    pub fn raw(&mut self, command: &[u8], deadline: Instant) -> Result<RawProgress, LinkError> {
+        while self.phase != Phase::Idle && !self.raw_in_flight {
+            match self.conn.wait(deadline)? {
+                Progress::Pending => return Ok(RawProgress::Pending),
+                Progress::Complete(_) => {
+                    self.phase = Phase::Idle;
+                    self.missed = 0;
+                }
+            }
+        }
+        raw_command(&mut self.conn, &mut self.raw_in_flight, command, deadline)
+    }
+}
+
+fn expect_byte(done: &Completed, request: &str) -> Result<(), LinkError> {
+    match done {
+        Completed::Byte(_) => Ok(()),
+        other => Err(LinkError::UnexpectedReply {
+            request: request.into(),
+            detail: format!("{other:?}"),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn block(words: &[(usize, i32)]) -> Vec<u8> {
+        let mut b = vec![0u8; FEEDBACK_BYTES];
+        for &(i, v) in words {
+            b[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
+        }
+        b
+    }
+
+    #[test]
+    fn feedback_needs_equal_nonzero_sequence_words() {
+        let last = FEEDBACK_WORDS - 1;
+        let good = block(&[
+            (0, 7),
+            (last, 7),
+            (1, -5),
+            (1 + AXES, 1 << 17),
+            (1 + 2 * AXES, 0x1_FFFF),
+        ]);
+        let fb = decode_feedback(&good).unwrap().unwrap();
+        assert_eq!(fb.encoder[0], -5);
+        assert_eq!(fb.flags[0], 1 << 17);
+        // The ADC is the low 16 bits (Y) of its word.
+        assert_eq!(fb.adc[0], -1);
+        assert_eq!(
+            decode_feedback(&block(&[(0, 8), (last, 7)])),
+            Err(Torn {
+                opening: 8,
+                closing: 7
+            })
+        );
+        assert_eq!(decode_feedback(&block(&[])), Ok(None));
+    }
+
+    #[test]
+    fn outputs_put_the_dac_in_y_and_the_enable_in_x() {
+        let mut o = LinkOutputs::default();
+        o.dac[1] = -2;
+        o.amp_enable[1] = true;
+        let mut out = [0u8; OUTPUT_BYTES];
+        encode_outputs(&o, 42, &mut out);
+        assert_eq!(&out[4..8], &[0xFE, 0xFF, 1, 0]);
+        assert_eq!(&out[32..36], &42i32.to_le_bytes());
+        assert_eq!(dpram::byte_offset(HEARTBEAT_WORD), Some(0x1020));
+        assert_eq!(
+            dpram::byte_offset(FEEDBACK_BLOCK + FEEDBACK_WORDS as u32 - 1),
+            Some(0x10A4)
+        );
+    }
+}

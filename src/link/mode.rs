@@ -1,0 +1,79 @@
+//! The cyclic exchange of whichever mode the link was set up for
+//! (`umac.cyclic_mode`): the control loop and the supervisor hold a
+//! [`LinkCycle`] and do not care which. Both modes keep the same rules: one
+//! request in flight, a per-exchange deadline, a late sequence continued in
+//! the next cycle, no allocation per cycle.
+
+use std::time::Instant;
+
+use super::cyclic::{AsciiCycle, CycleOutcome, LinkOutputs, RawProgress};
+use super::dpram::DpramCycle;
+use super::setup::Session;
+use super::LinkError;
+use crate::config::CyclicMode;
+
+/// A set-up link's cyclic exchange.
+// Always boxed (built by the supervisor, handed over through a ring): the
+// size difference costs nothing, and boxing a variant would add a pointer
+// chase per cycle.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug)]
+pub enum LinkCycle {
+    /// One GETRESPONSE per cycle.
+    Ascii(AsciiCycle),
+    /// SETMEM and GETMEM of fixed DPRAM blocks, moved by PLC 0.
+    Dpram(DpramCycle),
+}
+
+impl LinkCycle {
+    /// The exchange for the mode `session` was set up for.
+    pub fn new(session: Session) -> Self {
+        match session.mode {
+            CyclicMode::Ascii => Self::Ascii(AsciiCycle::new(session)),
+            CyclicMode::Dpram => Self::Dpram(DpramCycle::new(session)),
+        }
+    }
+
+    pub fn mode(&self) -> CyclicMode {
+        match self {
+            Self::Ascii(_) => CyclicMode::Ascii,
+            Self::Dpram(_) => CyclicMode::Dpram,
+        }
+    }
+
+    /// One cycle: writes `outputs`, reads the feedback, within `deadline`.
+    pub fn exchange(
+        &mut self,
+        outputs: &LinkOutputs,
+        deadline: Instant,
+    ) -> Result<CycleOutcome, LinkError> {
+        match self {
+            Self::Ascii(c) => c.exchange(outputs, deadline),
+            Self::Dpram(c) => c.exchange(outputs, deadline),
+        }
+    }
+
+    /// A raw command line in a cycle of its own.
+    pub fn raw(&mut self, command: &[u8], deadline: Instant) -> Result<RawProgress, LinkError> {
+        match self {
+            Self::Ascii(c) => c.raw(command, deadline),
+            Self::Dpram(c) => c.raw(command, deadline),
+        }
+    }
+
+    /// Consecutive missed cycles so far.
+    pub fn missed(&self) -> u32 {
+        match self {
+            Self::Ascii(c) => c.missed(),
+            Self::Dpram(c) => c.missed(),
+        }
+    }
+
+    /// Whether each exchange steps sim-umac's servo clock.
+    pub fn is_lockstep(&self) -> bool {
+        match self {
+            Self::Ascii(c) => c.is_lockstep(),
+            Self::Dpram(c) => c.is_lockstep(),
+        }
+    }
+}

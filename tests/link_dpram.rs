@@ -1,0 +1,195 @@
+//! The DPRAM cyclic mode against sim-umac over loopback TCP (port 0): the
+//! set-up downloads the M-variables and PLC 0; each cycle's SETMEM reaches
+//! the DAC registers and the GETMEM block matches the registers; a sequence
+//! that misses its deadline is continued, never mismatched; the PLC's
+//! watchdog zeroes the outputs when the host goes silent and gives them back
+//! when it returns; a cycle allocates nothing.
+
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use hcm_gateway::config::{Config, CyclicMode};
+use hcm_gateway::link::{
+    dac_from_volts, establish_paced, Connection, CycleOutcome, LinkCycle, LinkOutputs, Pacing,
+    RawFeedback,
+};
+use sim_umac::{SimConfig, SimHandle, TimingMode};
+
+fn sim(mode: TimingMode) -> SimHandle {
+    let mut c = SimConfig::shipped();
+    c.file.server.listen = "127.0.0.1:0".parse().unwrap();
+    c.file.timing.mode = mode;
+    c.file.plant.initial_position = [0.01, -0.02, 0.03, -0.04, 0.5, 0.6, 0.1, 0.2];
+    sim_umac::spawn(c).unwrap()
+}
+
+fn config_for(sim: &SimHandle) -> Config {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml");
+    let mut c = Config::load(&path).unwrap();
+    c.umac.address = sim.local_addr().to_string();
+    c.umac.cyclic_mode = CyclicMode::Dpram;
+    c
+}
+
+fn link(config: &Config, pacing: Pacing) -> LinkCycle {
+    let link = LinkCycle::new(establish_paced(&config.umac, &config.axes, pacing).unwrap());
+    assert_eq!(link.mode(), CyclicMode::Dpram);
+    link
+}
+
+fn fresh(link: &mut LinkCycle, out: &LinkOutputs) -> RawFeedback {
+    match link
+        .exchange(out, Instant::now() + Duration::from_secs(2))
+        .unwrap()
+    {
+        CycleOutcome::Fresh(fb) => fb,
+        other => panic!("expected feedback, got {other:?}"),
+    }
+}
+
+/// A command over a connection of its own.
+fn query(addr: SocketAddr, command: &str) -> String {
+    let mut conn = Connection::connect(addr, Duration::from_secs(1)).unwrap();
+    conn.command(&format!("I3=2 I6=1 {command}"), Duration::from_secs(1))
+        .unwrap_or_else(|e| panic!("{command}: {e}"))
+}
+
+fn registers(sim: &SimHandle) -> ([i16; 8], [bool; 8]) {
+    let m = sim.machine();
+    let m = m.lock().unwrap();
+    let mem = &m.controller.core.mem;
+    (
+        std::array::from_fn(|i| mem.dac(i + 1)),
+        std::array::from_fn(|i| mem.amp_enable(i + 1)),
+    )
+}
+
+#[test]
+fn the_blocks_carry_outputs_to_the_dacs_and_registers_back_in_lockstep() {
+    let sim = sim(TimingMode::Lockstep);
+    let config = config_for(&sim);
+    let pacing = Pacing::Lockstep {
+        period: config.period(),
+    };
+    let mut link = link(&config, pacing);
+    assert!(link.is_lockstep());
+    let plc: String = query(sim.local_addr(), "LIST PLC 0")
+        .chars()
+        .filter(|c| !c.is_whitespace())
+        .collect();
+    assert!(plc.contains("M102=M160"), "output copy missing: {plc}");
+    assert!(plc.contains("M162=M101"), "feedback copy missing: {plc}");
+
+    let idle = LinkOutputs::default();
+    let before = fresh(&mut link, &idle);
+    // The block shows what the registers hold (ascii queries of the same).
+    let text = query(
+        sim.local_addr(),
+        "M101 M201 M301 M401 M501 M601 M701 M801 M700 M705",
+    );
+    let values: Vec<i64> = text.lines().map(|l| l.trim().parse().unwrap()).collect();
+    for (axis, (count, value)) in before.encoder.iter().zip(&values).enumerate() {
+        assert_eq!(i64::from(*count), *value, "axis {axis}");
+    }
+    assert_eq!(i64::from(before.flags[6]), values[8]);
+    assert_eq!(i64::from(before.adc[6]), values[9]);
+    assert_ne!(before.encoder[4], 0, "wheel φ1 stands at 0.5 rad");
+
+    let mut out = LinkOutputs::default();
+    out.dac[6] = dac_from_volts(4.0);
+    out.amp_enable[6] = true;
+    fresh(&mut link, &out);
+    let (dacs, enables) = registers(&sim);
+    assert_eq!(dacs[6], dac_from_volts(4.0));
+    assert!(enables[6] && !enables[5]);
+    let mut after = before;
+    for _ in 0..300 {
+        after = fresh(&mut link, &out);
+    }
+    assert!(
+        after.encoder[6] > before.encoder[6] + 100,
+        "+4 V moves travel 1"
+    );
+    assert_eq!(after.encoder[0], before.encoder[0], "l1 stays");
+    assert!(after.adc[6] != 0, "travel 1 draws current");
+
+    // Flags travel through the block too.
+    query(sim.local_addr(), "SIM FAULT LIMIT 3 PLUS SIM FAULT AMP 5");
+    let flagged = fresh(&mut link, &idle);
+    assert!(flagged.limit_plus().contains(2), "{:x?}", flagged.flags);
+    assert!(flagged.amp_fault().contains(4), "{:x?}", flagged.flags);
+    sim.shutdown();
+}
+
+#[test]
+fn a_late_sequence_is_continued_and_the_watchdog_covers_a_silent_host() {
+    let sim = sim(TimingMode::Realtime);
+    let config = config_for(&sim);
+    let mut link = link(&config, Pacing::Realtime);
+    let mut out = LinkOutputs::default();
+    out.dac[0] = 1000;
+    out.amp_enable[0] = true;
+    fresh(&mut link, &out);
+
+    // Replies delayed 30 ms against a 5 ms deadline: missed, the request
+    // stays in flight; the next cycle continues the same sequence.
+    query(sim.local_addr(), "SIM FAULT DELAY 30");
+    let outcome = link
+        .exchange(&out, Instant::now() + Duration::from_millis(5))
+        .unwrap();
+    assert_eq!(outcome, CycleOutcome::Missed { consecutive: 1 });
+    query(sim.local_addr(), "SIM FAULT DELAY 0");
+    fresh(&mut link, &out);
+    assert_eq!(link.missed(), 0);
+    // (That sequence's heartbeat was written 30 ms ago: write a new one.)
+    fresh(&mut link, &out);
+
+    // The host goes silent: within 100 servo cycles (44 ms) plus margin the
+    // PLC zeroes the DAC and the enable although the block still asks for them.
+    let (dacs, enables) = registers(&sim);
+    assert!(dacs[0] == 1000 && enables[0], "{dacs:?}");
+    let silent = Instant::now();
+    let zeroed = loop {
+        let (dacs, enables) = registers(&sim);
+        if dacs[0] == 0 && !enables[0] {
+            break silent.elapsed();
+        }
+        assert!(silent.elapsed() < Duration::from_secs(1), "not zeroed");
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    assert!(
+        zeroed >= Duration::from_millis(30) && zeroed <= Duration::from_millis(150),
+        "zeroed after {zeroed:?}"
+    );
+    // A new heartbeat hands the outputs back.
+    fresh(&mut link, &out);
+    std::thread::sleep(Duration::from_millis(5));
+    let (dacs, enables) = registers(&sim);
+    assert!(dacs[0] == 1000 && enables[0], "{dacs:?}");
+    sim.shutdown();
+}
+
+#[test]
+fn a_dpram_cycle_allocates_nothing() {
+    let sim = sim(TimingMode::Lockstep);
+    let config = config_for(&sim);
+    let pacing = Pacing::Lockstep {
+        period: config.period(),
+    };
+    let mut link = link(&config, pacing);
+    let mut out = LinkOutputs::default();
+    out.dac[3] = -300;
+    out.amp_enable[3] = true;
+    fresh(&mut link, &out);
+    let n = counting_alloc::allocations_in(|| {
+        for _ in 0..200 {
+            fresh(&mut link, &out);
+        }
+    });
+    assert_eq!(n, 0, "200 DPRAM cycles allocated {n} times");
+    counting_alloc::assert_counter_works();
+    sim.shutdown();
+}
