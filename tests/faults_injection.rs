@@ -4,7 +4,9 @@
 //! fault) must bring the daemon to Fault with the right cause, the outputs
 //! to zero with the amplifiers off within a bound, and back to Idle on
 //! `reset` without a restart (then `enable` works). Run with `--nocapture`
-//! to see the measured times (`FAULT-RESULT` rows).
+//! to see the measured times (`FAULT-RESULT` rows). The link faults that
+//! act on binary replies (closed, delayed, dropped) run in `dpram` cyclic
+//! mode too.
 
 #[path = "support/fault_run.rs"]
 mod fault_run;
@@ -15,7 +17,7 @@ mod socket_client;
 
 use std::time::Duration;
 
-use fault_run::{run, Scenario};
+use fault_run::{run, run_with, Scenario};
 
 const LINK: &[&str] = &["link_lost", "link_missed_cycles"];
 /// A link fault stops at once; the bound leaves room for a loaded machine.
@@ -23,43 +25,83 @@ const IMMEDIATE: Duration = Duration::from_millis(250);
 /// A controlled stop ramps for `safety.stop_ramp_ms` (500 ms) first.
 const CONTROLLED: Duration = Duration::from_millis(900);
 
+const CLOSED: Scenario = Scenario {
+    name: "connection closed",
+    inject: "SIM FAULT CLOSE",
+    causes: LINK,
+    axis: None,
+    safe_within: IMMEDIATE,
+    axis_within: IMMEDIATE,
+    release_jumps: false,
+};
+
+const DELAYED: Scenario = Scenario {
+    name: "replies delayed 50 ms (deadline 1.5 ms)",
+    inject: "SIM FAULT DELAY 50",
+    causes: &["link_missed_cycles"],
+    axis: None,
+    safe_within: IMMEDIATE,
+    axis_within: IMMEDIATE,
+    release_jumps: false,
+};
+
+const DROPPED: Scenario = Scenario {
+    name: "reply dropped",
+    inject: "SIM FAULT DROP 1",
+    causes: &["link_missed_cycles"],
+    axis: None,
+    safe_within: IMMEDIATE,
+    axis_within: IMMEDIATE,
+    release_jumps: false,
+};
+
 #[test]
 fn connection_closed() {
-    run(&Scenario {
-        name: "connection closed",
-        inject: "SIM FAULT CLOSE",
-        causes: LINK,
-        axis: None,
-        safe_within: IMMEDIATE,
-        axis_within: IMMEDIATE,
-        release_jumps: false,
-    });
+    run(&CLOSED);
 }
 
 #[test]
 fn replies_delayed_past_the_deadline() {
-    run(&Scenario {
-        name: "replies delayed 50 ms (deadline 1.5 ms)",
-        inject: "SIM FAULT DELAY 50",
-        causes: &["link_missed_cycles"],
-        axis: None,
-        safe_within: IMMEDIATE,
-        axis_within: IMMEDIATE,
-        release_jumps: false,
-    });
+    run(&DELAYED);
 }
 
 #[test]
 fn replies_dropped() {
-    run(&Scenario {
-        name: "reply dropped",
-        inject: "SIM FAULT DROP 1",
-        causes: &["link_missed_cycles"],
-        axis: None,
-        safe_within: IMMEDIATE,
-        axis_within: IMMEDIATE,
-        release_jumps: false,
-    });
+    run(&DROPPED);
+}
+
+fn dpram() -> faults::DaemonSettings {
+    faults::DaemonSettings {
+        cyclic_mode: "dpram",
+        ..faults::DaemonSettings::default()
+    }
+}
+
+#[test]
+fn connection_closed_in_dpram_mode() {
+    let scenario = Scenario {
+        name: "connection closed (dpram)",
+        ..CLOSED
+    };
+    run_with(&scenario, &dpram());
+}
+
+#[test]
+fn replies_delayed_past_the_deadline_in_dpram_mode() {
+    let scenario = Scenario {
+        name: "replies delayed 50 ms (dpram)",
+        ..DELAYED
+    };
+    run_with(&scenario, &dpram());
+}
+
+#[test]
+fn replies_dropped_in_dpram_mode() {
+    let scenario = Scenario {
+        name: "reply dropped (dpram)",
+        ..DROPPED
+    };
+    run_with(&scenario, &dpram());
 }
 
 #[test]

@@ -4,7 +4,7 @@
 //! in for the control helper's controllers) closes the loop. Shows: a
 //! trajectory run to its end, a tripped limit switch latching a fault with
 //! that axis's output zero, sim-umac killed mid-run (link fault, fault held
-//! after it returns until `reset`).
+//! after it returns until `reset`) — in both cyclic modes.
 
 #[path = "support/socket_client.rs"]
 mod socket_client;
@@ -12,7 +12,7 @@ mod socket_client;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
-use hcm_gateway::config::{Config, AXES};
+use hcm_gateway::config::{Config, CyclicMode, AXES};
 use hcm_gateway::daemon::{Gateway, LoopController, Measured, Reference, Trajectory};
 use hcm_gateway::link::Connection;
 use hcm_gateway::operator::{OperatorServer, ServerSettings};
@@ -99,12 +99,22 @@ fn sim_command(addr: SocketAddr, command: &str) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn operator_drives_the_machine_through_the_gateway() {
+    drive(CyclicMode::Ascii).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn operator_drives_the_machine_through_the_gateway_in_dpram_mode() {
+    drive(CyclicMode::Dpram).await;
+}
+
+async fn drive(mode: CyclicMode) {
     let sim = sim_at("127.0.0.1:0".parse().unwrap());
     let addr = sim.local_addr();
     let dir = tempfile::tempdir().unwrap();
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml");
     let mut config = Config::load(&path).unwrap();
     config.umac.address = addr.to_string();
+    config.umac.cyclic_mode = mode;
     config.umac.reconnect_backoff_initial_ms = 10;
     config.umac.reconnect_backoff_max_ms = 50;
     config.rt.rate_hz = 500;

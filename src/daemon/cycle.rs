@@ -548,6 +548,13 @@ impl Cycle for GatewayCycle {
             self.outputs.amp_enable[axis] =
                 verdict.amplifiers_on() && !verdict.zero_axes.contains(axis);
         }
+        // Outputs on their way now where the mode allows (dpram's SETMEM);
+        // a raw command's cycle sends none.
+        if self.pending_raw.is_none() {
+            if let Some(Err(_)) = self.link.as_mut().map(|l| l.post(&self.outputs)) {
+                self.lose_link(ctx.now);
+            }
+        }
     }
 
     fn snapshot(&self, _ctx: &CycleContext, out: &mut LoopState) {

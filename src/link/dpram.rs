@@ -5,10 +5,11 @@
 //! registers (only while the heartbeat is fresh; zeroes them once it is
 //! stale), and copies encoders, flag words and ADCs into the feedback block
 //! between two copies of a sequence number. Each cycle the host then writes
-//! its output block with one SETMEM (heartbeat included), in lockstep steps
-//! the servo clock with one GETRESPONSE `SIM STEP n`, and reads the feedback
-//! block with one GETMEM: two requests per cycle (three in lockstep), one in
-//! flight at a time, buffers allocated at set-up.
+//! its output block with one SETMEM (heartbeat included; sent as soon as the
+//! controller has computed the outputs, [`DpramCycle::post`]), in lockstep
+//! steps the servo clock with one GETRESPONSE `SIM STEP n`, and reads the
+//! feedback block with one GETMEM: two requests per cycle (three in
+//! lockstep), one in flight at a time, buffers allocated at set-up.
 //!
 //! Layout (PMAC address A is host bytes 4·(A − $060000), one little-endian
 //! 32-bit word; Y:A its low 16 bits, X:A its high 16 bits):
@@ -325,6 +326,28 @@ impl DpramCycle {
         &mut self.conn
     }
 
+    fn begin_set(&mut self, outputs: &LinkOutputs) -> Result<(), LinkError> {
+        self.heartbeat = self.heartbeat % 8_000_000 + 1;
+        encode_outputs(outputs, self.heartbeat, &mut self.out);
+        let request = Request::set_mem(self.output_offset, &self.out[..])
+            .map_err(|e| LinkError::Protocol(e.to_string()))?;
+        self.conn.begin(&request)?;
+        self.phase = Phase::SetMem;
+        Ok(())
+    }
+
+    /// Sends the outputs as soon as they are computed (the SETMEM that
+    /// opens the next cycle's sequence), unless a sequence is still under
+    /// way; the next [`exchange`](Self::exchange) takes its reply. This
+    /// saves the outputs the wait for the next cycle: they reach the
+    /// registers one PLC scan after the controller computed them.
+    pub fn post(&mut self, outputs: &LinkOutputs) -> Result<(), LinkError> {
+        if self.phase == Phase::Idle && !self.raw_in_flight {
+            self.begin_set(outputs)?;
+        }
+        Ok(())
+    }
+
     fn begin_get(&mut self) -> Result<(), LinkError> {
         let request = Request::<&[u8]>::get_mem(self.feedback_offset, FEEDBACK_BYTES as u16)
             .map_err(|e| LinkError::Protocol(e.to_string()))?;
@@ -348,9 +371,10 @@ impl DpramCycle {
         Ok(())
     }
 
-    /// One cycle: SETMEM of the outputs (unless an earlier cycle's sequence
-    /// is still under way: it is continued where it stands), in lockstep
-    /// `SIM STEP n`, GETMEM of the feedback; all within `deadline`.
+    /// One cycle: SETMEM of the outputs (unless [`post`](Self::post) sent
+    /// them already, or an earlier cycle's sequence is still under way: it
+    /// is continued where it stands), in lockstep `SIM STEP n`, GETMEM of
+    /// the feedback; all within `deadline`.
     pub fn exchange(
         &mut self,
         outputs: &LinkOutputs,
@@ -362,12 +386,7 @@ impl DpramCycle {
             });
         }
         if self.phase == Phase::Idle {
-            self.heartbeat = self.heartbeat % 8_000_000 + 1;
-            encode_outputs(outputs, self.heartbeat, &mut self.out);
-            let request = Request::set_mem(self.output_offset, &self.out[..])
-                .map_err(|e| LinkError::Protocol(e.to_string()))?;
-            self.conn.begin(&request)?;
-            self.phase = Phase::SetMem;
+            self.begin_set(outputs)?;
         }
         loop {
             let done = match self.conn.wait(deadline)? {

@@ -53,6 +53,16 @@ impl LinkCycle {
         }
     }
 
+    /// Hands the outputs to the link as soon as they are computed: the dpram
+    /// mode sends its SETMEM now (the next exchange takes the reply); the
+    /// ascii mode writes them with the next exchange's GETRESPONSE.
+    pub fn post(&mut self, outputs: &LinkOutputs) -> Result<(), LinkError> {
+        match self {
+            Self::Ascii(_) => Ok(()),
+            Self::Dpram(c) => c.post(outputs),
+        }
+    }
+
     /// A raw command line in a cycle of its own.
     pub fn raw(&mut self, command: &[u8], deadline: Instant) -> Result<RawProgress, LinkError> {
         match self {

@@ -141,8 +141,13 @@ pub async fn start_moving(c: &mut Client, rig: &Rig) -> Vec<String> {
 
 /// Runs `scenario`; panics on a wrong state, cause or a missed bound.
 pub fn run(scenario: &Scenario) -> Outcome {
+    run_with(scenario, &DaemonSettings::default())
+}
+
+/// [`run`] with the daemon configured by `settings`.
+pub fn run_with(scenario: &Scenario, settings: &DaemonSettings) -> Outcome {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let rig = Rig::start(&DaemonSettings::default());
+    let rig = Rig::start(settings);
     let rt = runtime();
     let mut c = rt.block_on(Client::connect(&rig.daemon.socket));
     let spontaneous = rt.block_on(start_moving(&mut c, &rig));
