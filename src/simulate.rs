@@ -198,7 +198,8 @@ pub enum SimulateError {
     },
 }
 
-fn gather(
+/// One diagnostic of the 6-DOF and the two travel controllers as eight axes.
+pub(crate) fn gather(
     o6: &Output<6>,
     o1: &[Output<1>; 2],
     pick: impl Fn(&crate::control::Diagnostics<6>) -> Vector<6>,

@@ -9,6 +9,11 @@
 //! limit, home and fault flags; then the controller's servo cycle runs
 //! (motors, PLC 0, background PLCs). A disabled amplifier is an open
 //! circuit: no current, and with `brakes` its axis is held where it stopped.
+//!
+//! For embedding (the gateway's `paper` command) the plant can be restarted
+//! with other options, its clock counting from that moment
+//! ([`Machine::restart_plant`]), and every servo cycle's true state and
+//! disturbances recorded ([`Machine::record_plant`]).
 
 use crate::command::{Reply, Target};
 use crate::config::SimConfig;
@@ -18,10 +23,31 @@ use crate::faults::Faults;
 use crate::format;
 use crate::memory::flag;
 use crate::pmac::Controller;
-use hcm_model::{Plant, PlantOptions, Sensors, Vector, AXES};
+use hcm_model::{HcmConfig, Plant, PlantOptions, Sensors, Vector, AXES};
 
 /// Most servo cycles one `SIM STEP` may ask for (it holds the server).
 pub const MAX_STEP: u32 = 1_000_000;
+
+/// The true plant after one servo cycle (a [`Machine::record_plant`] entry).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantRecord {
+    /// Plant time (s since the last [`Machine::restart_plant`], else since power-on).
+    pub t: f64,
+    /// Servo cycles since power-on.
+    pub servo_cycle: u64,
+    /// True positions (m or rad).
+    pub q: [f64; AXES],
+    /// True velocities.
+    pub qd: [f64; AXES],
+    /// True currents (A).
+    pub i: [f64; AXES],
+    /// Motor voltages applied over the cycle after amplifier saturation (V).
+    pub u: [f64; AXES],
+    /// Lumped mechanical disturbance seen by the nominal model (N or N·m).
+    pub d1: [f64; AXES],
+    /// Lumped electrical disturbance seen by the nominal model (V).
+    pub d2: [f64; AXES],
+}
 
 /// The controller, its plant and the faults.
 #[derive(Debug, Clone)]
@@ -42,6 +68,10 @@ pub struct Machine {
     frozen_count: [Option<i64>; AXES],
     lockstep: bool,
     dt: f64,
+    hcm: HcmConfig,
+    /// Machine time at which the plant's clock reads 0.
+    plant_origin: f64,
+    plant_record: Option<Vec<PlantRecord>>,
 }
 
 impl Machine {
@@ -85,6 +115,9 @@ impl Machine {
             frozen_count: [None; AXES],
             lockstep,
             dt,
+            hcm: hcm.clone(),
+            plant_origin: 0.0,
+            plant_record: None,
         };
         machine.update_registers();
         for n in 1..=AXES {
@@ -120,6 +153,57 @@ impl Machine {
         &self.sensors
     }
 
+    /// The plant's clock (s): machine time since the last restart.
+    pub fn plant_time(&self) -> f64 {
+        self.time() - self.plant_origin
+    }
+
+    /// Replaces the true plant by a fresh one with `options` in the current
+    /// state (positions, velocities, currents), its clock starting at 0 now:
+    /// the disturbances' and the deviation's switch-on times and the phase
+    /// of the sinusoidal disturbances count from this moment.
+    pub fn restart_plant(&mut self, options: PlantOptions) {
+        let state = *self.plant.state();
+        self.plant = Plant::new(&self.hcm, options);
+        self.plant.set_state(state);
+        self.plant_origin = self.time();
+        self.push_plant_record();
+    }
+
+    /// Starts (`true`, discarding any earlier record) or stops recording
+    /// the plant after every servo cycle.
+    pub fn record_plant(&mut self, on: bool) {
+        self.plant_record = on.then(Vec::new);
+        self.push_plant_record();
+    }
+
+    /// The plant record so far; recording continues into an empty record.
+    pub fn take_plant_record(&mut self) -> Vec<PlantRecord> {
+        self.plant_record
+            .as_mut()
+            .map(std::mem::take)
+            .unwrap_or_default()
+    }
+
+    fn push_plant_record(&mut self) {
+        let t = self.plant_time();
+        let Some(record) = self.plant_record.as_mut() else {
+            return;
+        };
+        let s = self.plant.state();
+        let d = self.plant.applied_disturbances();
+        record.push(PlantRecord {
+            t,
+            servo_cycle: self.controller.cycles(),
+            q: s.q.into(),
+            qd: s.qd.into(),
+            i: s.i.into(),
+            u: d.u_applied.into(),
+            d1: d.d1_lumped.into(),
+            d2: d.d2_lumped.into(),
+        });
+    }
+
     /// The motor voltages the amplifiers deliver now (V).
     pub fn motor_voltages(&self) -> [f64; AXES] {
         let mem = &self.controller.core.mem;
@@ -136,7 +220,7 @@ impl Machine {
     /// One servo period: plant, registers, controller.
     pub fn servo_cycle(&mut self) {
         let u = self.motor_voltages();
-        let t = self.time();
+        let t = self.plant_time();
         self.plant.advance(&u, t, self.dt);
         let mut state = *self.plant.state();
         let mut changed = false;
@@ -160,6 +244,7 @@ impl Machine {
         }
         self.update_registers();
         self.controller.servo_cycle();
+        self.push_plant_record();
     }
 
     /// Show the plant's state in the servo IC registers.
@@ -347,6 +432,36 @@ mod tests {
         let r = execute(&mut m, &mut s, "#7J/ SIM STEP 4000 #7?");
         assert_eq!(r, "842000000004\r\u{6}", "killed on fatal following error");
         assert!(!m.controller.core.mem.amp_enable(7));
+    }
+
+    #[test]
+    fn a_restarted_plant_counts_its_clock_from_the_restart_and_is_recorded() {
+        let (mut m, mut s) = machine();
+        let hcm = HcmConfig::shipped();
+        let mut options = PlantOptions::from_config(&hcm);
+        options.disturbance_on_at = f64::INFINITY;
+        m.restart_plant(options);
+        execute(&mut m, &mut s, "SIM STEP 10");
+        assert!((m.plant_time() - m.time()).abs() < 1e-12);
+        m.record_plant(true);
+        // The paper's 2 V sinusoid from the restart on: 2 V at plant time 0.
+        m.restart_plant(PlantOptions::from_config(&hcm));
+        assert_eq!(m.plant_time(), 0.0);
+        execute(&mut m, &mut s, "SIM STEP 3");
+        let record = m.take_plant_record();
+        // One entry at recording start, one at the restart, one per cycle.
+        assert_eq!(record.len(), 5);
+        let dt = m.servo_period();
+        for (k, r) in record[1..].iter().enumerate() {
+            assert!((r.t - k as f64 * dt).abs() < 1e-12, "{r:?}");
+            assert_eq!(r.servo_cycle, 10 + k as u64);
+        }
+        // Disabled amplifiers: d2 is the voltage disturbance as the nominal
+        // model sees it through the deviated inductance; off before.
+        assert!(record[0].d2[0].abs() < 1e-9, "{:?}", record[0]);
+        let d2 = record[4].d2[0];
+        assert!((1.6..2.3).contains(&d2), "{d2}");
+        assert!(m.take_plant_record().is_empty());
     }
 
     #[test]

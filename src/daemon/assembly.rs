@@ -1,6 +1,7 @@
 //! Wires a running gateway together: the link supervisor, the real-time
 //! loop thread running the gateway cycle, the operator core, and the pump
-//! that turns the loop's telemetry samples into subscriber frames.
+//! that turns the loop's telemetry samples into subscriber frames; on request
+//! the recorder of every cycle.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -10,6 +11,7 @@ use tokio::sync::watch;
 
 use super::core::{ControllerFactory, LoopCore};
 use super::cycle::{ControllerSwap, GatewayCycle, LoopController, LoopState, Sample, Trajectory};
+use super::record::Recorder;
 use crate::config::Config;
 use crate::link::LinkSupervisor;
 use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
@@ -20,10 +22,20 @@ pub struct Gateway {
     pub core: CoreHandle,
     pub telemetry: watch::Receiver<TelemetryFrame>,
     pub shared: Arc<LoopShared>,
+    /// Every cycle's record, when asked for (`GatewayOptions::record_capacity`).
+    pub recorder: Option<Recorder>,
     loop_thread: Option<LoopThread<GatewayCycle>>,
     supervisor: Option<LinkSupervisor>,
     pump_stop: Arc<AtomicBool>,
     pump: Option<std::thread::JoinHandle<()>>,
+}
+
+/// What a gateway is started with beyond its configuration.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GatewayOptions {
+    /// Record every cycle (`Gateway::recorder`) through a ring of this many
+    /// records (the recorder drains it every 0.5 ms).
+    pub record_capacity: Option<usize>,
 }
 
 /// Converts a loop sample into what subscribers receive.
@@ -48,6 +60,23 @@ impl Gateway {
         controller: Box<dyn LoopController>,
         trajectories: Vec<Box<dyn Trajectory>>,
         factory: ControllerFactory,
+    ) -> std::io::Result<Self> {
+        Self::start_with(
+            config,
+            controller,
+            trajectories,
+            factory,
+            GatewayOptions::default(),
+        )
+    }
+
+    /// [`Gateway::start`] with `options`.
+    pub fn start_with(
+        config: &Config,
+        controller: Box<dyn LoopController>,
+        trajectories: Vec<Box<dyn Trajectory>>,
+        factory: ControllerFactory,
+        options: GatewayOptions,
     ) -> std::io::Result<Self> {
         let unsupported = |what: &str| {
             Err(std::io::Error::new(
@@ -79,7 +108,15 @@ impl Gateway {
             swaps: swap_rx,
             retired: retired_tx,
         };
-        let cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx, swap);
+        let mut cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx, swap);
+        let recorder = match options.record_capacity {
+            Some(capacity) => {
+                let (recorder, sink) = Recorder::new(capacity)?;
+                cycle.set_recorder(sink);
+                Some(recorder)
+            }
+            None => None,
+        };
         let (runner, ends) = LoopRunner::new(
             LoopConfig::new(config.period()),
             cycle,
@@ -119,6 +156,7 @@ impl Gateway {
             core,
             telemetry: rx,
             shared,
+            recorder,
             loop_thread: Some(loop_thread),
             supervisor: Some(supervisor),
             pump_stop,

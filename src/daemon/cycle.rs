@@ -7,6 +7,7 @@
 
 use std::time::{Duration, Instant};
 
+use super::record::{Estimates, LoopRecord, RecordSink};
 use crate::config::{Config, AXES};
 use crate::link::{
     dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback, RawProgress,
@@ -62,6 +63,10 @@ pub trait LoopController: Send {
     fn applied(&mut self, voltage: &[f64; AXES]);
     /// Forget all history before a new start.
     fn reset(&mut self);
+    /// The observer's estimates after the last step (none without an observer).
+    fn estimates(&self) -> Option<Estimates> {
+        None
+    }
 }
 
 /// Longest raw command line passed to the UMAC.
@@ -196,6 +201,9 @@ pub struct GatewayCycle {
     /// the replaced ones back to be dropped there.
     swaps: rtrb::Consumer<Box<dyn LoopController>>,
     retired: rtrb::Producer<Box<dyn LoopController>>,
+    /// Every cycle's record, when recording (`set_recorder`).
+    recorder: Option<RecordSink>,
+    fresh: bool,
 }
 
 /// The rings through which a running loop's controller is replaced.
@@ -245,7 +253,14 @@ impl GatewayCycle {
             pending_raw: None,
             swaps: swap.swaps,
             retired: swap.retired,
+            recorder: None,
+            fresh: false,
         }
+    }
+
+    /// Records every cycle from now on into `sink`.
+    pub fn set_recorder(&mut self, sink: RecordSink) {
+        self.recorder = Some(sink);
     }
 
     fn swap_controller(&mut self, gains_only: bool) -> Result<State, Refusal> {
@@ -418,6 +433,7 @@ impl Cycle for GatewayCycle {
     }
 
     fn exchange(&mut self, ctx: &CycleContext) {
+        self.fresh = false;
         if self.link.is_none() {
             if let Some(link) = self.port.take() {
                 self.link = Some(link);
@@ -439,6 +455,7 @@ impl Cycle for GatewayCycle {
         let deadline = Instant::now() + self.exchange_deadline;
         match link.exchange(&self.outputs, deadline) {
             Ok(CycleOutcome::Fresh(raw)) => {
+                self.fresh = true;
                 self.raw = raw;
                 let counts = self.unwrap.update(&raw.encoder);
                 for ((p, c), scale) in self
@@ -553,6 +570,21 @@ impl Cycle for GatewayCycle {
     }
 
     fn sample(&mut self, ctx: &CycleContext) -> Option<Sample> {
+        if let Some(sink) = self.recorder.as_mut() {
+            sink.push(LoopRecord {
+                cycle: ctx.cycle,
+                time: ctx.now,
+                state: self.safety.state(),
+                fresh: self.fresh,
+                trajectory: self.running,
+                trajectory_time: self.trajectory_time,
+                position: self.measured.position,
+                adc: self.measured.adc,
+                desired: self.reference.position,
+                voltage: self.voltage,
+                estimates: self.controller.estimates(),
+            });
+        }
         (ctx.cycle % self.sample_every == 0).then_some(Sample {
             cycle: ctx.cycle,
             time: ctx.now,

@@ -1,16 +1,19 @@
 //! The daemon proper: the gateway control cycle run by the real-time loop
 //! (`cycle`), the core that serves operator calls from the loop's rings
-//! and snapshot (`core`), and the wiring of a running gateway (`assembly`).
+//! and snapshot (`core`), the wiring of a running gateway (`assembly`), and
+//! the opt-in record of every cycle (`record`).
 
 pub mod assembly;
 pub mod core;
 pub mod cycle;
 pub mod paper;
+pub mod record;
 pub mod run;
 
 pub use self::core::{ControllerFactory, LoopCore};
-pub use assembly::{frame_of, Gateway};
+pub use assembly::{frame_of, Gateway, GatewayOptions};
 pub use cycle::{
     Ack, ControllerSwap, EncoderUnwrap, GatewayCycle, LoopCommand, LoopController, LoopState,
     Measured, Reference, Sample, Trajectory,
 };
+pub use record::{Estimates, LoopRecord, Recorder};

@@ -7,12 +7,14 @@
 use hcm_model::{DesiredState, HcmConfig, HcmDynamics, TravelAxis, Vector, AXES};
 
 use super::cycle::{LoopController, Measured, Reference, Trajectory};
-use crate::config::{ControllerConfig as GainsConfig, Gains};
+use super::record::Estimates;
+use crate::config::{ControllerConfig as GainsConfig, ControllerKind, Gains};
 use crate::control::gains::single_joint;
 use crate::control::{
     AxisControllers, BcGains, Controller, ControllerConfig, ControllerGains, EstimatorConfig,
     GainError, NdoGains, PerJoint, SlidingGains, StateEstimator,
 };
+use crate::simulate::gather;
 
 /// The configuration's gains as the controllers' type (paper options:
 /// sign switching, the paper's adaptation law, δ̂ from zero).
@@ -53,6 +55,8 @@ pub struct PaperController {
     amplifier_gain: f64,
     /// Amperes per ADC count, per axis.
     amps_per_count: [f64; AXES],
+    /// ABSMC+NDO: the observer's estimates of the last step.
+    estimates: Option<Estimates>,
 }
 
 impl PaperController {
@@ -86,6 +90,7 @@ impl PaperController {
             estimator: StateEstimator::new(EstimatorConfig::default()),
             amplifier_gain: hcm.drive.amplifier_gain,
             amps_per_count: full.map(|a| a / 32767.0),
+            estimates: (config.kind == ControllerKind::AbsmcNdo).then(Estimates::default),
         })
     }
 }
@@ -104,7 +109,12 @@ impl LoopController for PaperController {
             qdd: Vector::<AXES>::from_column_slice(&r.acceleration),
             qddd: Vector::<AXES>::from_column_slice(&r.jerk),
         };
-        let (motor_volts, _, _) = self.controllers.step(&measured, &desired, dt);
+        let (motor_volts, o6, o1) = self.controllers.step(&measured, &desired, dt);
+        if let Some(e) = self.estimates.as_mut() {
+            e.d1_hat = gather(&o6, &o1, |d| d.d1_hat, |d| d.d1_hat);
+            e.d2_hat = gather(&o6, &o1, |d| d.d2_hat, |d| d.d2_hat);
+            e.delta_hat = gather(&o6, &o1, |d| d.delta_hat, |d| d.delta_hat);
+        }
         motor_volts.map(|u| u / self.amplifier_gain)
     }
 
@@ -113,7 +123,14 @@ impl LoopController for PaperController {
         self.controllers.applied(&motor);
     }
 
+    fn estimates(&self) -> Option<Estimates> {
+        self.estimates
+    }
+
     fn reset(&mut self) {
+        if let Some(e) = self.estimates.as_mut() {
+            *e = Estimates::default();
+        }
         self.estimator.reset();
         self.controllers.hcm.reset();
         for t in &mut self.controllers.travel {
