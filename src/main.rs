@@ -36,6 +36,9 @@ enum Command {
     Demo(commands::demo::DemoArgs),
     /// Run the paper's simulation case offline and print the RMSE per joint.
     Simulate(commands::simulate::SimulateArgs),
+    /// The paper's cases over the wire against sim-umac in lockstep: Table 3
+    /// beside the paper and `simulate`, and Figs. 3–7.
+    Paper(commands::paper::PaperArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
         Command::Run(args) => hcm_gateway::daemon::run::run(args),
         Command::Ctl(args) => ctl::run(args),
         Command::Demo(args) => demo(&args),
+        Command::Paper(args) => paper(&args),
         Command::Simulate(args) => match commands::simulate::execute(&args) {
             Ok(report) => {
                 // A closed pipe (`| head`) is not an error worth a panic.
@@ -82,6 +86,24 @@ fn demo(args: &commands::demo::DemoArgs) -> ExitCode {
         }
         Err(error) => {
             eprintln!("hcm-gateway demo: {error}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn paper(args: &commands::paper::PaperArgs) -> ExitCode {
+    match commands::paper::execute(args) {
+        Ok(report) => {
+            let mut stdout = std::io::stdout().lock();
+            let _ = if args.json {
+                writeln!(stdout, "{}", report.to_json())
+            } else {
+                writeln!(stdout, "{report}")
+            };
+            ExitCode::SUCCESS
+        }
+        Err(error) => {
+            eprintln!("hcm-gateway paper: {error}");
             ExitCode::FAILURE
         }
     }

@@ -19,11 +19,14 @@ use clap::Args;
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::config::{Config, ControllerKind, CyclicMode, AXES};
+use crate::config::{Config, ControllerKind, CyclicMode, Timing, AXES};
 use crate::daemon::core::ControllerFactory;
 use crate::daemon::paper::{ModelTrajectory, PaperController};
-use crate::daemon::{Gateway, LoopController, Reference, Trajectory};
-use crate::operator::{Call, CoreHandle, TelemetryFrame};
+use crate::daemon::record::{missing_cycles, trajectory_run};
+use crate::daemon::{
+    Gateway, GatewayOptions, LoopController, LoopRecord, Recorder, Reference, Trajectory,
+};
+use crate::operator::{Call, CoreHandle};
 use crate::plots;
 use crate::rt::TimingSummary;
 use hcm_model::AXIS_NAMES;
@@ -101,6 +104,11 @@ pub struct SessionOptions {
     /// Only the first seconds of the dip.
     pub duration: Option<f64>,
     pub controller: ControllerKind,
+    /// Lockstep timing (`rt.timing = "lockstep"`, sim-umac in lockstep with
+    /// one servo cycle per control period) instead of realtime.
+    pub lockstep: bool,
+    /// Record every cycle (`DemoSession::recorder`).
+    pub record: bool,
 }
 
 impl Default for SessionOptions {
@@ -112,6 +120,8 @@ impl Default for SessionOptions {
             core: None,
             duration: None,
             controller: ControllerKind::AbsmcNdo,
+            lockstep: false,
+            record: false,
         }
     }
 }
@@ -165,6 +175,13 @@ impl DemoSession {
         sim_config.file.plant.initial_position = dip.sample(0.0).position;
         sim_config.file.server.listen = SocketAddr::from(([127, 0, 0, 1], 0));
         sim_config.file.timing.mode = sim_umac::TimingMode::Realtime;
+        if options.lockstep {
+            config.rt.timing = Timing::Lockstep;
+            sim_config.file.timing.mode = sim_umac::TimingMode::Lockstep;
+            // One servo cycle per control period: the plant advances by the
+            // period in the same RK4 steps as `simulate`.
+            sim_config.file.timing.servo_hz = Some(f64::from(config.rt.rate_hz));
+        }
         let sim = sim_umac::spawn(sim_config).map_err(|e| DemoError::Sim(e.to_string()))?;
         let sim_addr = sim.local_addr();
         config.umac.address = sim_addr.to_string();
@@ -195,7 +212,12 @@ impl DemoSession {
                 .map(|c| Box::new(c) as Box<dyn LoopController>)
                 .map_err(|e| e.to_string())
         });
-        let gateway = Gateway::start(&config, controller, trajectories, factory)?;
+        let gateway_options = GatewayOptions {
+            // 16 s of cycles at 1 kHz: the recorder drains every 0.5 ms.
+            record_capacity: options.record.then_some(1 << 14),
+        };
+        let gateway =
+            Gateway::start_with(&config, controller, trajectories, factory, gateway_options)?;
         Ok(Self {
             config,
             gateway,
@@ -207,6 +229,17 @@ impl DemoSession {
 
     pub fn core(&self) -> &CoreHandle {
         &self.gateway.core
+    }
+
+    /// Every cycle's record (when started with `record`).
+    pub fn recorder(&self) -> Option<&Recorder> {
+        self.gateway.recorder.as_ref()
+    }
+
+    /// The simulated machine behind sim-umac (hold its lock briefly: the
+    /// server needs it for every request).
+    pub fn machine(&self) -> Option<std::sync::Arc<std::sync::Mutex<sim_umac::machine::Machine>>> {
+        self.sim.as_ref().map(|s| s.machine())
     }
 
     /// Calls the operator core, with the refusal as an error.
@@ -280,8 +313,8 @@ pub fn timing_from_json(v: &Value) -> TimingSummary {
     }
 }
 
-/// The run as seen through the loop's telemetry (sampled at
-/// `operator.telemetry_max_hz`).
+/// The run as the loop saw it: every control cycle of the dip, from the
+/// loop's record (`daemon::record`), against the time along the dip.
 #[derive(Debug, Clone, Default)]
 pub struct DemoTrace {
     pub time: Vec<f64>,
@@ -291,11 +324,14 @@ pub struct DemoTrace {
 }
 
 impl DemoTrace {
-    fn push(&mut self, t0: f64, f: &TelemetryFrame) {
-        self.time.push(f.time_s - t0);
-        self.position.push(f.position);
-        self.desired.push(f.desired);
-        self.voltage.push(f.voltage);
+    /// The cycles of one run (`daemon::record::trajectory_run`).
+    pub fn from_records(run: &[LoopRecord]) -> Self {
+        Self {
+            time: run.iter().map(|r| r.trajectory_time).collect(),
+            position: run.iter().map(|r| r.position).collect(),
+            desired: run.iter().map(|r| r.desired).collect(),
+            voltage: run.iter().map(|r| r.voltage).collect(),
+        }
     }
 
     /// Root-mean-square tracking error per axis.
@@ -361,7 +397,10 @@ pub struct DemoSummary {
     pub rate_hz: u32,
     pub cyclic_mode: String,
     pub trajectory_s: f64,
+    /// Control cycles of the dip (every one is recorded).
     pub samples: usize,
+    /// Cycles missing from the record (the recorder fell behind; 0 expected).
+    pub missing_samples: u64,
     /// Axis name → RMSE (m or rad).
     pub rmse: serde_json::Map<String, Value>,
     /// Axis name → largest |DAC command| (V, ±10 V full scale; the motor
@@ -435,6 +474,13 @@ impl std::fmt::Display for DemoSummary {
             "overruns {} (skipped periods {}), telemetry dropped {}",
             t.overruns, t.skipped_periods, t.telemetry_dropped
         )?;
+        if self.missing_samples > 0 {
+            writeln!(
+                f,
+                "{} cycles missing from the record (RMSE over the {} recorded)",
+                self.missing_samples, self.samples
+            )?;
+        }
         if self.faults.is_empty() {
             writeln!(f, "faults: none; final state {}", self.final_state)?;
         } else {
@@ -465,6 +511,7 @@ async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
     let options = SessionOptions {
         rate_hz: args.rate,
         duration: args.duration,
+        record: true,
         ..SessionOptions::default()
     };
     let session = DemoSession::start(&options)?;
@@ -477,7 +524,10 @@ async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
     let result = drive(&session).await;
     let timing = session.timing().await;
     session.shutdown().await;
-    let (trace, faults, final_state) = result?;
+    let (records, faults, final_state) = result?;
+    let run = trajectory_run(&records, 0, f64::INFINITY);
+    let missing_samples = missing_cycles(run);
+    let trace = DemoTrace::from_records(run);
     let timing = timing?;
     let files = write_outputs(&args.out, &trace)?;
     Ok(DemoSummary {
@@ -486,6 +536,7 @@ async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
         cyclic_mode: mode_name(embedded_config()?.umac.cyclic_mode).into(),
         trajectory_s: trace.time.last().copied().unwrap_or(0.0),
         samples: trace.time.len(),
+        missing_samples,
         rmse: per_axis(trace.rmse()),
         peak_voltage: per_axis(trace.peak_voltage()),
         timing,
@@ -495,8 +546,9 @@ async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
     })
 }
 
-/// Enable, run the dip while recording telemetry, and report progress.
-async fn drive(session: &DemoSession) -> Result<(DemoTrace, Vec<String>, String), DemoError> {
+/// Enable, run the dip, report progress from the telemetry, and return
+/// every cycle's record.
+async fn drive(session: &DemoSession) -> Result<(Vec<LoopRecord>, Vec<String>, String), DemoError> {
     session.wait_idle(Duration::from_secs(10)).await?;
     session.call("enable", Call::Enable).await?;
     let mut telemetry = session.gateway.telemetry.clone();
@@ -509,7 +561,7 @@ async fn drive(session: &DemoSession) -> Result<(DemoTrace, Vec<String>, String)
             },
         )
         .await?;
-    let mut trace = DemoTrace::default();
+    let mut started_running = false;
     let mut faults = Vec::new();
     let mut t0 = None;
     let mut last_progress = Instant::now();
@@ -522,10 +574,7 @@ async fn drive(session: &DemoSession) -> Result<(DemoTrace, Vec<String>, String)
         }
         let frame = telemetry.borrow_and_update().clone();
         if frame.state == "running" || frame.state == "stopping" {
-            let start = *t0.get_or_insert(frame.time_s);
-            if trace.time.last().is_none_or(|&t| frame.time_s - start > t) {
-                trace.push(start, &frame);
-            }
+            t0.get_or_insert(frame.time_s);
         }
         if last_progress.elapsed() >= Duration::from_secs(1) {
             last_progress = Instant::now();
@@ -556,7 +605,8 @@ async fn drive(session: &DemoSession) -> Result<(DemoTrace, Vec<String>, String)
             }
         }
         let state = s["state"].as_str().unwrap_or("unknown").to_string();
-        if !trace.time.is_empty() && s["trajectory"].is_null() && state != "running" {
+        started_running |= !s["trajectory"].is_null();
+        if started_running && s["trajectory"].is_null() && state != "running" {
             break state;
         }
         if state == "fault" {
@@ -568,7 +618,22 @@ async fn drive(session: &DemoSession) -> Result<(DemoTrace, Vec<String>, String)
             )));
         }
     };
-    Ok((trace, faults, final_state))
+    Ok((take_records(session).await?, faults, final_state))
+}
+
+/// Every record up to the loop's current cycle.
+pub async fn take_records(session: &DemoSession) -> Result<Vec<LoopRecord>, DemoError> {
+    let Some(recorder) = session.recorder() else {
+        return Ok(Vec::new());
+    };
+    let status = session.call("status", Call::Status).await?;
+    let cycle = status["cycle"].as_u64().unwrap_or(0);
+    if !recorder.wait_for_cycle(cycle, Duration::from_secs(5)) {
+        return Err(DemoError::Timeout(format!(
+            "the cycle record did not reach cycle {cycle} within 5 s"
+        )));
+    }
+    Ok(recorder.take())
 }
 
 fn write_file(path: PathBuf, contents: &[u8]) -> Result<PathBuf, DemoError> {

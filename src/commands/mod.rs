@@ -2,4 +2,5 @@
 //! command line and dispatches here.
 
 pub mod demo;
+pub mod paper;
 pub mod simulate;
