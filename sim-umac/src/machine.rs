@@ -72,6 +72,8 @@ pub struct Machine {
     /// Machine time at which the plant's clock reads 0.
     plant_origin: f64,
     plant_record: Option<Vec<PlantRecord>>,
+    /// A restart due at the end of this servo cycle (count since power-on).
+    scheduled_restart: Option<(u64, PlantOptions)>,
 }
 
 impl Machine {
@@ -118,6 +120,7 @@ impl Machine {
             hcm: hcm.clone(),
             plant_origin: 0.0,
             plant_record: None,
+            scheduled_restart: None,
         };
         machine.update_registers();
         for n in 1..=AXES {
@@ -162,12 +165,24 @@ impl Machine {
     /// state (positions, velocities, currents), its clock starting at 0 now:
     /// the disturbances' and the deviation's switch-on times and the phase
     /// of the sinusoidal disturbances count from this moment.
+    /// A plant record being kept starts afresh with the restart.
     pub fn restart_plant(&mut self, options: PlantOptions) {
         let state = *self.plant.state();
         self.plant = Plant::new(&self.hcm, options);
         self.plant.set_state(state);
         self.plant_origin = self.time();
+        if let Some(record) = self.plant_record.as_mut() {
+            record.clear();
+        }
         self.push_plant_record();
+    }
+
+    /// [`Machine::restart_plant`] at the end of servo cycle `cycle` (counted
+    /// from power-on, as `SIM CYCLES`), so that the feedback read after that
+    /// cycle is the restarted plant's state at its time 0 (replaces an
+    /// earlier schedule; a cycle already past never comes).
+    pub fn schedule_plant_restart(&mut self, cycle: u64, options: PlantOptions) {
+        self.scheduled_restart = Some((cycle, options));
     }
 
     /// Starts (`true`, discarding any earlier record) or stops recording
@@ -245,6 +260,12 @@ impl Machine {
         self.update_registers();
         self.controller.servo_cycle();
         self.push_plant_record();
+        if let Some((cycle, options)) = self.scheduled_restart {
+            if self.controller.cycles() == cycle {
+                self.scheduled_restart = None;
+                self.restart_plant(options);
+            }
+        }
     }
 
     /// Show the plant's state in the servo IC registers.
@@ -444,22 +465,28 @@ mod tests {
         execute(&mut m, &mut s, "SIM STEP 10");
         assert!((m.plant_time() - m.time()).abs() < 1e-12);
         m.record_plant(true);
-        // The paper's 2 V sinusoid from the restart on: 2 V at plant time 0.
-        m.restart_plant(PlantOptions::from_config(&hcm));
-        assert_eq!(m.plant_time(), 0.0);
-        execute(&mut m, &mut s, "SIM STEP 3");
+        execute(&mut m, &mut s, "SIM STEP 2");
+        assert_eq!(m.take_plant_record().len(), 3);
+        // The paper's 2 V sinusoid from the restart on, at the end of
+        // servo cycle 15.
+        m.schedule_plant_restart(15, PlantOptions::from_config(&hcm));
+        execute(&mut m, &mut s, "SIM STEP 2");
+        let before = m.take_plant_record();
+        assert_eq!(before.len(), 2, "cycles 13 and 14 on the old plant");
+        assert!(before[1].d2[0].abs() < 1e-9, "{:?}", before[1]);
+        execute(&mut m, &mut s, "SIM STEP 4");
+        assert!((m.plant_time() - 3.0 * m.servo_period()).abs() < 1e-12);
         let record = m.take_plant_record();
-        // One entry at recording start, one at the restart, one per cycle.
-        assert_eq!(record.len(), 5);
+        // The restart's entry at time 0, then one per cycle.
+        assert_eq!(record.len(), 4);
         let dt = m.servo_period();
-        for (k, r) in record[1..].iter().enumerate() {
+        for (k, r) in record.iter().enumerate() {
             assert!((r.t - k as f64 * dt).abs() < 1e-12, "{r:?}");
-            assert_eq!(r.servo_cycle, 10 + k as u64);
+            assert_eq!(r.servo_cycle, 15 + k as u64);
         }
         // Disabled amplifiers: d2 is the voltage disturbance as the nominal
-        // model sees it through the deviated inductance; off before.
-        assert!(record[0].d2[0].abs() < 1e-9, "{:?}", record[0]);
-        let d2 = record[4].d2[0];
+        // model sees it through the deviated inductance.
+        let d2 = record[3].d2[0];
         assert!((1.6..2.3).contains(&d2), "{d2}");
         assert!(m.take_plant_record().is_empty());
     }

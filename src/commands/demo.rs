@@ -93,6 +93,25 @@ impl Trajectory for Truncated {
     }
 }
 
+/// A trajectory that first holds at its start for `hold` seconds.
+struct LeadIn {
+    inner: Box<dyn Trajectory>,
+    hold: f64,
+}
+
+impl Trajectory for LeadIn {
+    fn duration(&self) -> f64 {
+        self.hold + self.inner.duration()
+    }
+    fn sample(&self, t: f64) -> Reference {
+        if t < self.hold {
+            Reference::hold(self.inner.sample(0.0).position)
+        } else {
+            self.inner.sample(t - self.hold)
+        }
+    }
+}
+
 /// How a [`DemoSession`] is set up.
 #[derive(Debug, Clone)]
 pub struct SessionOptions {
@@ -104,11 +123,18 @@ pub struct SessionOptions {
     /// Only the first seconds of the dip.
     pub duration: Option<f64>,
     pub controller: ControllerKind,
-    /// Lockstep timing (`rt.timing = "lockstep"`, sim-umac in lockstep with
-    /// one servo cycle per control period) instead of realtime.
-    pub lockstep: bool,
+    /// Realtime (the demo), or lockstep: sim-umac's servo clock stepped by
+    /// the gateway, one control period per cycle, as fast as the link goes.
+    pub timing: Timing,
+    /// sim-umac's servo rate (default: its configuration's, 2.2587 kHz);
+    /// `paper` sets the control rate, one servo cycle per control period.
+    pub servo_hz: Option<f64>,
     /// Record every cycle (`DemoSession::recorder`).
     pub record: bool,
+    /// Seconds the run holds at the dip's start before the dip (lockstep
+    /// lets no time pass while merely enabled, so a settling hold must be
+    /// part of the run).
+    pub lead_in: Option<f64>,
 }
 
 impl Default for SessionOptions {
@@ -120,8 +146,10 @@ impl Default for SessionOptions {
             core: None,
             duration: None,
             controller: ControllerKind::AbsmcNdo,
-            lockstep: false,
+            timing: Timing::Realtime,
+            servo_hz: None,
             record: false,
+            lead_in: None,
         }
     }
 }
@@ -145,8 +173,8 @@ pub fn embedded_config() -> Result<Config, DemoError> {
 }
 
 impl DemoSession {
-    /// Starts sim-umac on a free loopback port (realtime timing) and the
-    /// gateway with the paper's controller and the shipped dip.
+    /// Starts sim-umac on a free loopback port (in the options' timing) and
+    /// the gateway with the paper's controller and the shipped dip.
     pub fn start(options: &SessionOptions) -> Result<Self, DemoError> {
         let mut config = embedded_config()?;
         if let Some(rate) = options.rate_hz {
@@ -174,13 +202,13 @@ impl DemoSession {
         // The machine stands at the start of the dip when powered on.
         sim_config.file.plant.initial_position = dip.sample(0.0).position;
         sim_config.file.server.listen = SocketAddr::from(([127, 0, 0, 1], 0));
-        sim_config.file.timing.mode = sim_umac::TimingMode::Realtime;
-        if options.lockstep {
-            config.rt.timing = Timing::Lockstep;
-            sim_config.file.timing.mode = sim_umac::TimingMode::Lockstep;
-            // One servo cycle per control period: the plant advances by the
-            // period in the same RK4 steps as `simulate`.
-            sim_config.file.timing.servo_hz = Some(f64::from(config.rt.rate_hz));
+        config.rt.timing = options.timing;
+        sim_config.file.timing.mode = match options.timing {
+            Timing::Realtime => sim_umac::TimingMode::Realtime,
+            Timing::Lockstep => sim_umac::TimingMode::Lockstep,
+        };
+        if let Some(hz) = options.servo_hz {
+            sim_config.file.timing.servo_hz = Some(hz);
         }
         let sim = sim_umac::spawn(sim_config).map_err(|e| DemoError::Sim(e.to_string()))?;
         let sim_addr = sim.local_addr();
@@ -197,7 +225,13 @@ impl DemoSession {
             }),
             None => dip,
         };
-        let trajectory_duration = options.duration.map_or(full, |d| d.min(full));
+        let lead_in = options.lead_in.filter(|h| *h > 0.0 && h.is_finite());
+        let dip: Box<dyn Trajectory> = match lead_in {
+            Some(hold) => Box::new(LeadIn { inner: dip, hold }),
+            None => dip,
+        };
+        let trajectory_duration =
+            options.duration.map_or(full, |d| d.min(full)) + lead_in.unwrap_or(0.0);
         // The embedded configuration names exactly one trajectory, the dip.
         let mut trajectories = vec![dip];
         trajectories.truncate(config.trajectories.len());

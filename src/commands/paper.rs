@@ -26,7 +26,7 @@ use sim_umac::machine::PlantRecord;
 
 use super::demo::{DemoError, DemoSession, SessionOptions};
 use super::simulate::{CaseArg, LawArg};
-use crate::config::ControllerKind;
+use crate::config::{ControllerKind, Timing};
 use crate::control::gains::Law;
 use crate::daemon::record::{missing_cycles, rmse, trajectory_run};
 use crate::daemon::LoopRecord;
@@ -78,9 +78,10 @@ pub enum PaperError {
     Runtime(std::io::Error),
 }
 
-/// Cycles held after enabling before the dip starts (0.5 s at 1 kHz): the
-/// brakes release and the holding currents settle.
-const HOLD_CYCLES: u64 = 500;
+/// Seconds the run holds at the dip's start before the dip: the brakes
+/// release and the holding currents settle (on the nominal, undisturbed
+/// plant), so the dip starts from rest as `simulate`'s does.
+const LEAD_IN_S: f64 = 1.0;
 
 /// Longest offset searched between the plant record and the loop's cycles.
 const MAX_ALIGNMENT: usize = 2000;
@@ -262,8 +263,12 @@ async fn run_over_the_wire(
     let options = SessionOptions {
         duration,
         controller: kind_of(law),
-        lockstep: true,
+        timing: Timing::Lockstep,
+        // One servo cycle per control period: the plant advances by the
+        // period in the same RK4 steps as `simulate`.
+        servo_hz: Some(f64::from(super::demo::embedded_config()?.rt.rate_hz)),
         record: true,
+        lead_in: Some(LEAD_IN_S),
         ..SessionOptions::default()
     };
     let session = DemoSession::start(&options)?;
@@ -274,7 +279,9 @@ async fn run_over_the_wire(
     let overruns = timing.map(|t| t.overruns).unwrap_or(0);
     let wall_s = started.elapsed().as_secs_f64();
 
-    let run = trajectory_run(&records, 0, options_duration(duration, hcm));
+    let dip_s = options_duration(duration, hcm);
+    let whole = trajectory_run(&records, 0, LEAD_IN_S + dip_s);
+    let run = &whole[whole.partition_point(|r| r.trajectory_time < LEAD_IN_S - 1e-9)..];
     if run.is_empty() {
         return Err(failed("the dip never ran".into()));
     }
@@ -305,7 +312,7 @@ async fn run_over_the_wire(
     let wire_true = wire_true.map(|s| (s / run.len() as f64).sqrt());
     let wire_split = (case == Case::One).then(|| {
         let on = case.disturbance_on_at();
-        let split = run.partition_point(|r| r.trajectory_time < on - 1e-9);
+        let split = run.partition_point(|r| r.trajectory_time - LEAD_IN_S < on - 1e-9);
         (rmse(&run[..split]), rmse(&run[split..]))
     });
     let gain = hcm.drive.amplifier_gain;
@@ -355,14 +362,27 @@ async fn drive(
     session.wait_idle(Duration::from_secs(10)).await?;
     lock().restart_plant(holding_options(hcm));
     session.call("enable", Call::Enable).await?;
-    let enabled_at = cycle_now(session).await?;
-    while cycle_now(session).await? < enabled_at + HOLD_CYCLES {
-        tokio::time::sleep(Duration::from_millis(2)).await;
+    // Enabled and holding, the lockstep loop runs no cycles: the servo
+    // count stands still until the run starts.
+    let servo_now = || lock().controller.cycles();
+    let c0 = servo_now();
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    if servo_now() != c0 {
+        return Err(DemoError::Timeout(
+            "sim-umac's servo clock runs while the gateway only holds (not lockstep?)".into(),
+        )
+        .into());
     }
     {
+        // The run's first cycle steps one period and reads; the dip starts
+        // LEAD_IN_S later: restart the plant at the end of that servo cycle.
         let mut m = lock();
-        m.restart_plant(plant_options(case, hcm));
-        // The record's entry k: the plant k servo cycles after the restart.
+        let per_period = (session.config.period().as_secs_f64() / m.servo_period()).round() as u64;
+        let lead_in_cycles = (LEAD_IN_S * f64::from(session.config.rt.rate_hz)).round() as u64;
+        m.schedule_plant_restart(
+            c0 + per_period * (1 + lead_in_cycles),
+            plant_options(case, hcm),
+        );
         m.record_plant(true);
     }
     session
@@ -414,11 +434,6 @@ async fn drive(
     Ok((records, plant))
 }
 
-async fn cycle_now(session: &DemoSession) -> Result<u64, DemoError> {
-    let s = session.call("status", Call::Status).await?;
-    Ok(s["cycle"].as_u64().unwrap_or(0))
-}
-
 /// The offset of the plant record (one entry per servo cycle, from the
 /// restart) at which its encoder positions equal the gateway's measured
 /// positions cycle by cycle; with the largest difference (counts).
@@ -451,7 +466,7 @@ struct WireSample {
 
 impl PlotSample for WireSample {
     fn time(&self) -> f64 {
-        self.record.trajectory_time
+        self.record.trajectory_time - LEAD_IN_S
     }
 
     fn value(&self, signal: Signal, axis: usize) -> Option<f64> {

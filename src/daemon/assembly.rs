@@ -1,7 +1,9 @@
 //! Wires a running gateway together: the link supervisor, the real-time
 //! loop thread running the gateway cycle, the operator core, and the pump
 //! that turns the loop's telemetry samples into subscriber frames; on request
-//! the recorder of every cycle.
+//! the recorder of every cycle. With
+//! `rt.timing = "lockstep"` the loop runs on a `LockstepPacer` (no sleeps,
+//! each exchange steps sim-umac's servo clock by one control period).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -12,10 +14,13 @@ use tokio::sync::watch;
 use super::core::{ControllerFactory, LoopCore};
 use super::cycle::{ControllerSwap, GatewayCycle, LoopController, LoopState, Sample, Trajectory};
 use super::record::Recorder;
-use crate::config::Config;
-use crate::link::LinkSupervisor;
+use crate::config::{Config, Timing};
+use crate::link::{LinkSupervisor, Pacing};
 use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
-use crate::rt::{LoopConfig, LoopRunner, LoopShared, LoopThread, MonotonicPacer, RtSettings};
+use crate::rt::{
+    LockstepClock, LockstepPacer, LoopConfig, LoopEnds, LoopRunner, LoopShared, LoopThread,
+    MonotonicPacer, Pacer, RtSettings,
+};
 
 /// A running gateway (without its operator socket, which the caller binds).
 pub struct Gateway {
@@ -48,6 +53,22 @@ pub fn frame_of(sample: &Sample) -> TelemetryFrame {
         desired: sample.desired,
         voltage: sample.voltage,
     }
+}
+
+/// Builds the loop runner on `pacer` and starts its thread.
+fn spawn_loop<P: Pacer + 'static>(
+    config: &Config,
+    cycle: GatewayCycle,
+    pacer: P,
+    settings: RtSettings,
+) -> std::io::Result<(LoopThread<GatewayCycle>, LoopEnds<GatewayCycle>)> {
+    let (runner, ends) = LoopRunner::new(
+        LoopConfig::new(config.period()),
+        cycle,
+        pacer,
+        LoopState::default(),
+    );
+    Ok((runner.spawn("hcm-rt", settings)?, ends))
 }
 
 impl Gateway {
@@ -87,9 +108,6 @@ impl Gateway {
         if config.umac.cyclic_mode == crate::config::CyclicMode::Dpram {
             return unsupported("umac.cyclic_mode = \"dpram\" (use \"ascii\")");
         }
-        if config.rt.timing == crate::config::Timing::Lockstep {
-            return unsupported("rt.timing = \"lockstep\" in the daemon (use \"realtime\")");
-        }
         if trajectories.len() != config.trajectories.len() {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidInput,
@@ -100,7 +118,14 @@ impl Gateway {
                 ),
             ));
         }
-        let (supervisor, port) = LinkSupervisor::spawn(config.umac.clone(), config.axes.clone())?;
+        let pacing = match config.rt.timing {
+            Timing::Realtime => Pacing::Realtime,
+            Timing::Lockstep => Pacing::Lockstep {
+                period: config.period(),
+            },
+        };
+        let (supervisor, port) =
+            LinkSupervisor::spawn_paced(config.umac.clone(), config.axes.clone(), pacing)?;
         let (ack_tx, ack_rx) = rtrb::RingBuffer::new(64);
         let (swap_tx, swap_rx) = rtrb::RingBuffer::new(1);
         let (retired_tx, retired_rx) = rtrb::RingBuffer::new(2);
@@ -117,18 +142,21 @@ impl Gateway {
             }
             None => None,
         };
-        let (runner, ends) = LoopRunner::new(
-            LoopConfig::new(config.period()),
-            cycle,
-            MonotonicPacer::new(),
-            LoopState::default(),
-        );
-        let settings = RtSettings {
+        let mut settings = RtSettings {
             core: config.rt.core,
             priority: Some(config.rt.priority),
             mlockall: config.rt.mlockall,
         };
-        let loop_thread = runner.spawn("hcm-rt", settings)?;
+        let (loop_thread, ends) = match config.rt.timing {
+            Timing::Realtime => spawn_loop(config, cycle, MonotonicPacer::new(), settings)?,
+            Timing::Lockstep => {
+                // Not real time: the loop blocks on sim-umac's replies and
+                // must not starve it of a CPU.
+                settings.priority = None;
+                let pacer = LockstepPacer::new(LockstepClock::new());
+                spawn_loop(config, cycle, pacer, settings)?
+            }
+        };
         let shared = ends.shared.clone();
         let mut core = LoopCore::new(config, ends.commands, ack_rx, ends.snapshot);
         core.set_controller_factory(factory, swap_tx, retired_rx);
