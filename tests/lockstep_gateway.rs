@@ -4,7 +4,10 @@
 //! plant states; a controller that cannot be stepped (sim-umac on its wall
 //! clock, like a real UMAC) is refused at link set-up, naming `rt.timing`.
 
-use std::time::{Duration, Instant};
+#[path = "support/dip_run.rs"]
+mod dip_run;
+
+use std::time::Duration;
 
 use hcm_gateway::commands::demo::{embedded_config, DemoSession, SessionOptions};
 use hcm_gateway::config::Timing;
@@ -49,28 +52,7 @@ fn lockstep_run() -> (RunEnd, Duration) {
         tokio::time::sleep(Duration::from_millis(50)).await;
         session.call("enable", Call::Enable).await.unwrap();
         tokio::time::sleep(Duration::from_millis(30)).await;
-        let started = Instant::now();
-        let r = session
-            .call(
-                "run",
-                Call::Run {
-                    trajectory: "dip".into(),
-                },
-            )
-            .await
-            .unwrap();
-        assert_eq!(r["state"], "running");
-        let end = Instant::now() + Duration::from_secs(60);
-        let status = loop {
-            let s = session.call("status", Call::Status).await.unwrap();
-            assert!(s["fault"].is_null(), "fault in lockstep: {s}");
-            if s["state"] == "enabled" && s["trajectory"].is_null() {
-                break s;
-            }
-            assert!(Instant::now() < end, "run did not finish: {s}");
-            tokio::time::sleep(Duration::from_millis(5)).await;
-        };
-        let wall = started.elapsed();
+        let (status, wall) = dip_run::run_dip(&session, Duration::from_secs(60)).await;
         // Held afterwards: the clock stands still while nothing is asked.
         tokio::time::sleep(Duration::from_millis(50)).await;
         let after = session.call("status", Call::Status).await.unwrap();

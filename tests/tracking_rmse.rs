@@ -8,7 +8,10 @@
 //! case: sim-umac's shipped plant (disturbances and deviation from t = 0,
 //! the paper's case 2) with the machine powered on at the dip's start.
 
-use std::time::{Duration, Instant};
+#[path = "support/dip_run.rs"]
+mod dip_run;
+
+use std::time::Duration;
 
 use hcm_gateway::commands::demo::{take_records, DemoSession, SessionOptions};
 use hcm_gateway::config::{CyclicMode, Timing, AXES};
@@ -33,28 +36,7 @@ fn over_the_wire(mode: CyclicMode) -> ([f64; AXES], usize, Duration) {
         .expect("sim-umac and the gateway start");
         session.wait_idle(Duration::from_secs(10)).await.unwrap();
         session.call("enable", Call::Enable).await.unwrap();
-        let started = Instant::now();
-        let run = session
-            .call(
-                "run",
-                Call::Run {
-                    trajectory: "dip".into(),
-                },
-            )
-            .await
-            .unwrap();
-        assert_eq!(run["state"], "running", "{run}");
-        let end = started + Duration::from_secs(120);
-        loop {
-            let s = session.call("status", Call::Status).await.unwrap();
-            assert!(s["fault"].is_null(), "{mode:?}: fault during the dip: {s}");
-            if s["state"] == "enabled" && s["trajectory"].is_null() {
-                break;
-            }
-            assert!(Instant::now() < end, "{mode:?}: the dip did not end: {s}");
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        let wall = started.elapsed();
+        let (_, wall) = dip_run::run_dip(&session, Duration::from_secs(120)).await;
         let records = take_records(&session).await.unwrap();
         let duration = session.trajectory_duration;
         session.shutdown().await;
