@@ -8,9 +8,12 @@ use hcm_model::{DesiredState, HcmConfig, HcmDynamics, TravelAxis, Vector, AXES};
 
 use super::core::ControllerFactory;
 use super::cycle::{LoopController, Measured, Reference, Trajectory};
+use super::record::Estimates;
 use crate::control::{
-    AxisControllers, Controller, ControllerSettings, EstimatorConfig, GainError, StateEstimator,
+    AxisControllers, Controller, ControllerSettings, EstimatorConfig, GainError, Law,
+    StateEstimator,
 };
+use crate::simulate::gather;
 
 /// ABSMC+NDO (or ABSMC, BC) on axes 1–6 and the travel law on 7–8.
 pub struct PaperController {
@@ -20,6 +23,8 @@ pub struct PaperController {
     amplifier_gain: f64,
     /// Amperes per ADC count, per axis.
     amps_per_count: [f64; AXES],
+    /// ABSMC+NDO: the observer's estimates of the last step.
+    estimates: Option<Estimates>,
 }
 
 impl PaperController {
@@ -51,6 +56,7 @@ impl PaperController {
             estimator: StateEstimator::new(EstimatorConfig::default()),
             amplifier_gain: hcm.drive.amplifier_gain,
             amps_per_count: full.map(|a| a / 32767.0),
+            estimates: (settings.kind == Law::AbsmcNdo).then(Estimates::default),
         })
     }
 }
@@ -81,7 +87,12 @@ impl LoopController for PaperController {
             qdd: Vector::<AXES>::from_column_slice(&r.acceleration),
             qddd: Vector::<AXES>::from_column_slice(&r.jerk),
         };
-        let (motor_volts, _, _) = self.controllers.step(&measured, &desired, dt);
+        let (motor_volts, o6, o1) = self.controllers.step(&measured, &desired, dt);
+        if let Some(e) = self.estimates.as_mut() {
+            e.d1_hat = gather(&o6, &o1, |d| d.d1_hat, |d| d.d1_hat);
+            e.d2_hat = gather(&o6, &o1, |d| d.d2_hat, |d| d.d2_hat);
+            e.delta_hat = gather(&o6, &o1, |d| d.delta_hat, |d| d.delta_hat);
+        }
         motor_volts.map(|u| u / self.amplifier_gain)
     }
 
@@ -90,7 +101,14 @@ impl LoopController for PaperController {
         self.controllers.applied(&motor);
     }
 
+    fn estimates(&self) -> Option<Estimates> {
+        self.estimates
+    }
+
     fn reset(&mut self) {
+        if let Some(e) = self.estimates.as_mut() {
+            *e = Estimates::default();
+        }
         self.estimator.reset();
         self.controllers.hcm.reset();
         for t in &mut self.controllers.travel {
