@@ -135,6 +135,9 @@ pub struct SessionOptions {
     /// lets no time pass while merely enabled, so a settling hold must be
     /// part of the run).
     pub lead_in: Option<f64>,
+    /// Multiplies every axis' following-error limit (`paper`: BC in case 1
+    /// is meant to lose the trajectory, not to trip the safety machine).
+    pub following_error_scale: Option<f64>,
 }
 
 impl Default for SessionOptions {
@@ -150,6 +153,7 @@ impl Default for SessionOptions {
             servo_hz: None,
             record: false,
             lead_in: None,
+            following_error_scale: None,
         }
     }
 }
@@ -192,6 +196,11 @@ impl DemoSession {
             config.rt.core = options.core;
         }
         config.controller.kind = options.controller;
+        if let Some(scale) = options.following_error_scale {
+            for axis in &mut config.axes {
+                axis.following_error_limit *= scale;
+            }
+        }
         // Without privileges these only warn; skip the warnings on a desktop.
         config.rt.mlockall = false;
 

@@ -83,6 +83,15 @@ pub enum PaperError {
 /// plant), so the dip starts from rest as `simulate`'s does.
 const LEAD_IN_S: f64 = 1.0;
 
+/// The paper's BC in case 1 leaves the 5 mm following-error limit of the
+/// shipped configuration; these runs reproduce a simulation, so the limits
+/// are widened (to 50 mm on a slider) rather than let the safety stop it.
+const FOLLOWING_ERROR_SCALE: f64 = 10.0;
+
+/// Largest difference between the gateway's measured and the plant's
+/// encoder positions accepted as "the same cycle" (counts).
+const MAX_MISMATCH_COUNTS: f64 = 1.5;
+
 /// Longest offset searched between the plant record and the loop's cycles.
 const MAX_ALIGNMENT: usize = 2000;
 
@@ -269,9 +278,12 @@ async fn run_over_the_wire(
         servo_hz: Some(f64::from(super::demo::embedded_config()?.rt.rate_hz)),
         record: true,
         lead_in: Some(LEAD_IN_S),
+        following_error_scale: Some(FOLLOWING_ERROR_SCALE),
         ..SessionOptions::default()
     };
     let session = DemoSession::start(&options)?;
+    let counts_per_unit: [f64; AXES] =
+        std::array::from_fn(|a| session.config.axes[a].counts_per_unit);
     let result = drive(&session, case, hcm).await;
     let timing = session.timing().await;
     session.shutdown().await;
@@ -298,9 +310,15 @@ async fn run_over_the_wire(
         )));
     }
     let sensors = Sensors::from_config(hcm);
-    let (lead, mismatch) = align(run, &plant, &sensors).ok_or_else(|| {
-        failed("the plant record does not match the gateway's encoder positions".into())
-    })?;
+    let (lead, mismatch) = align(run, &plant, &sensors, &counts_per_unit);
+    if mismatch > MAX_MISMATCH_COUNTS {
+        return Err(failed(format!(
+            "the plant record does not match the gateway's encoder positions \
+             (best offset {lead} servo cycles, {mismatch:.1} counts apart; {} records, {} plant entries)",
+            run.len(),
+            plant.len()
+        )));
+    }
     let truth = &plant[lead..lead + run.len()];
     let wire = rmse(run);
     let mut wire_true = [0.0; AXES];
@@ -437,23 +455,32 @@ async fn drive(
 /// The offset of the plant record (one entry per servo cycle, from the
 /// restart) at which its encoder positions equal the gateway's measured
 /// positions cycle by cycle; with the largest difference (counts).
-fn align(run: &[LoopRecord], plant: &[PlantRecord], sensors: &Sensors) -> Option<(usize, f64)> {
+fn align(
+    run: &[LoopRecord],
+    plant: &[PlantRecord],
+    sensors: &Sensors,
+    gateway_counts_per_unit: &[f64; AXES],
+) -> (usize, f64) {
     let mismatch = |lead: usize, step: usize| -> f64 {
         let mut worst = 0.0f64;
         for (r, p) in run.iter().zip(&plant[lead..]).step_by(step) {
             let counts = sensors.encoder_counts(&p.q);
             for a in 0..AXES {
-                let measured = r.position[a] * sensors.counts_per_unit[a];
-                worst = worst.max((measured - counts[a] as f64).abs());
+                // The count the gateway read, undoing its own scaling.
+                let read = r.position[a] * gateway_counts_per_unit[a];
+                worst = worst.max((read - counts[a] as f64).abs());
             }
         }
         worst
     };
-    let last = plant.len().checked_sub(run.len())?.min(MAX_ALIGNMENT);
+    let Some(last) = plant.len().checked_sub(run.len()) else {
+        return (0, f64::INFINITY);
+    };
     // Coarse on every 25th cycle, then every cycle at the best.
-    let lead = (0..=last).min_by(|&a, &b| mismatch(a, 25).total_cmp(&mismatch(b, 25)))?;
-    let worst = mismatch(lead, 1);
-    (worst < 1.5).then_some((lead, worst))
+    let lead = (0..=last.min(MAX_ALIGNMENT))
+        .min_by(|&a, &b| mismatch(a, 25).total_cmp(&mismatch(b, 25)))
+        .unwrap_or(0);
+    (lead, mismatch(lead, 1))
 }
 
 /// One cycle for the figures: the loop's record and the plant's truth.
