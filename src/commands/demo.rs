@@ -22,7 +22,7 @@ use serde_json::Value;
 use crate::config::{Config, ControllerKind, CyclicMode, Timing, AXES};
 use crate::daemon::core::ControllerFactory;
 use crate::daemon::paper::{ModelTrajectory, PaperController};
-use crate::daemon::record::{missing_cycles, trajectory_run};
+use crate::daemon::record::{missing_cycles, rms, trajectory_run};
 use crate::daemon::{
     Gateway, GatewayOptions, LoopController, LoopRecord, Recorder, Reference, Trajectory,
 };
@@ -379,14 +379,11 @@ impl DemoTrace {
 
     /// Root-mean-square tracking error per axis.
     pub fn rmse(&self) -> [f64; AXES] {
-        let mut sum = [0.0; AXES];
-        for (p, d) in self.position.iter().zip(&self.desired) {
-            for axis in 0..AXES {
-                sum[axis] += (p[axis] - d[axis]).powi(2);
-            }
-        }
-        let n = self.position.len().max(1) as f64;
-        sum.map(|s| (s / n).sqrt())
+        rms(self
+            .position
+            .iter()
+            .zip(&self.desired)
+            .map(|(p, d)| std::array::from_fn(|a| p[a] - d[a])))
     }
 
     /// Largest |error| per axis.

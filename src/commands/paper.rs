@@ -28,8 +28,9 @@ use super::demo::{DemoError, DemoSession, SessionOptions};
 use super::simulate::{CaseArg, LawArg};
 use crate::config::{ControllerKind, Timing};
 use crate::control::gains::Law;
-use crate::daemon::record::{missing_cycles, rmse, trajectory_run};
+use crate::daemon::record::{missing_cycles, rms, rmse, trajectory_run};
 use crate::daemon::LoopRecord;
+use crate::link::dac_from_volts;
 use crate::operator::Call;
 use crate::plots::{self, FigureOptions, PlotSample, Signal, Trace};
 use crate::simulate::{self, Case, RunOptions, AXIS_NAMES, PAPER_TABLE_3};
@@ -116,6 +117,10 @@ pub struct PaperRun {
     /// Largest difference between the gateway's and the plant's encoder
     /// positions over the run (counts; 0 when the wire is exact).
     pub position_mismatch_counts: f64,
+    /// Largest difference between the voltage the gateway commanded in a
+    /// cycle and the one the plant was driven with over the next period
+    /// (motor volts; 0 when the wire is exact).
+    pub voltage_mismatch_v: f64,
     /// Loop overruns during the run (lockstep: should be 0).
     pub overruns: u64,
     /// Wall time of the over-the-wire run (s).
@@ -320,14 +325,12 @@ async fn run_over_the_wire(
         )));
     }
     let truth = &plant[lead..lead + run.len()];
+    let voltage_mismatch_v = voltage_mismatch(run, &plant[lead..], hcm);
     let wire = rmse(run);
-    let mut wire_true = [0.0; AXES];
-    for (r, p) in run.iter().zip(truth) {
-        for a in 0..AXES {
-            wire_true[a] += (p.q[a] - r.desired[a]).powi(2);
-        }
-    }
-    let wire_true = wire_true.map(|s| (s / run.len() as f64).sqrt());
+    let wire_true = rms(run
+        .iter()
+        .zip(truth)
+        .map(|(r, p)| std::array::from_fn(|a| p.q[a] - r.desired[a])));
     let wire_split = (case == Case::One).then(|| {
         let on = case.disturbance_on_at();
         let split = run.partition_point(|r| r.trajectory_time - LEAD_IN_S < on - 1e-9);
@@ -355,6 +358,7 @@ async fn run_over_the_wire(
         offline_split: None,
         plant_lead_cycles: lead,
         position_mismatch_counts: mismatch,
+        voltage_mismatch_v,
         overruns,
         wall_s,
         trace,
@@ -483,6 +487,23 @@ fn align(
     (lead, mismatch(lead, 1))
 }
 
+/// The largest difference between what the gateway commanded in cycle j
+/// (through its DAC scaling) and the voltage the plant held over the
+/// period after it (plant entry j + 1), motor volts.
+fn voltage_mismatch(run: &[LoopRecord], plant: &[PlantRecord], hcm: &HcmConfig) -> f64 {
+    let volts_per_count = hcm.drive.dac_full_scale_volts * hcm.drive.amplifier_gain / 32767.0;
+    let limit = hcm.drive.voltage_limit;
+    let mut worst = 0.0f64;
+    for (r, p) in run.iter().zip(plant.iter().skip(1)) {
+        for a in 0..AXES {
+            let commanded =
+                (f64::from(dac_from_volts(r.voltage[a])) * volts_per_count).clamp(-limit, limit);
+            worst = worst.max((commanded - p.u[a]).abs());
+        }
+    }
+    worst
+}
+
 /// One cycle for the figures: the loop's record and the plant's truth.
 struct WireSample {
     record: LoopRecord,
@@ -589,6 +610,7 @@ impl PaperReport {
                     "ratio": per_axis(&ratio(&r.wire, &r.offline)),
                     "plant_lead_cycles": r.plant_lead_cycles,
                     "position_mismatch_counts": r.position_mismatch_counts,
+                    "voltage_mismatch_v": r.voltage_mismatch_v,
                     "overruns": r.overruns,
                     "wall_s": r.wall_s,
                 });
@@ -703,12 +725,13 @@ impl std::fmt::Display for PaperReport {
             writeln!(
                 f,
                 "case {} {:<9}: {} cycles, plant restarted {} cycles before the dip, \
-                 wire vs plant encoder ≤ {:.1} counts, {} overruns, {:.1} s wall",
+                 wire vs plant encoder ≤ {:.1} counts and voltage ≤ {:.1e} V, {} overruns, {:.1} s wall",
                 r.case.number(),
                 r.law.display_name(),
                 r.cycles,
                 r.plant_lead_cycles,
                 r.position_mismatch_counts,
+                r.voltage_mismatch_v,
                 r.overruns,
                 r.wall_s
             )?;

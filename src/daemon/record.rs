@@ -195,16 +195,24 @@ pub fn trajectory_run(records: &[LoopRecord], index: usize, duration: f64) -> &[
     &run[..len]
 }
 
+/// Root-mean-square per axis of a series of errors.
+pub fn rms(errors: impl IntoIterator<Item = [f64; AXES]>) -> [f64; AXES] {
+    let mut sum = [0.0; AXES];
+    let mut n = 0usize;
+    for e in errors {
+        for (s, v) in sum.iter_mut().zip(e) {
+            *s += v * v;
+        }
+        n += 1;
+    }
+    sum.map(|s| (s / n.max(1) as f64).sqrt())
+}
+
 /// Root-mean-square of measured minus desired position, per axis.
 pub fn rmse(records: &[LoopRecord]) -> [f64; AXES] {
-    let mut sum = [0.0; AXES];
-    for r in records {
-        for axis in 0..AXES {
-            sum[axis] += (r.position[axis] - r.desired[axis]).powi(2);
-        }
-    }
-    let n = records.len().max(1) as f64;
-    sum.map(|s| (s / n).sqrt())
+    rms(records
+        .iter()
+        .map(|r| std::array::from_fn(|a| r.position[a] - r.desired[a])))
 }
 
 #[cfg(test)]
