@@ -297,6 +297,17 @@ impl DemoSession {
             })
     }
 
+    /// Starts the session's dip (`run dip`).
+    pub async fn run_dip(&self) -> Result<Value, DemoError> {
+        self.call(
+            "run",
+            Call::Run {
+                trajectory: "dip".into(),
+            },
+        )
+        .await
+    }
+
     /// Waits until the link is up and the loop idle.
     pub async fn wait_idle(&self, timeout: Duration) -> Result<(), DemoError> {
         let end = Instant::now() + timeout;
@@ -593,14 +604,7 @@ async fn drive(session: &DemoSession) -> Result<(Vec<LoopRecord>, Vec<String>, S
     session.call("enable", Call::Enable).await?;
     let mut telemetry = session.gateway.telemetry.clone();
     telemetry.borrow_and_update();
-    session
-        .call(
-            "run",
-            Call::Run {
-                trajectory: "dip".into(),
-            },
-        )
-        .await?;
+    session.run_dip().await?;
     let mut started_running = false;
     let mut faults = Vec::new();
     let mut t0 = None;

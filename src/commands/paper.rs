@@ -407,14 +407,7 @@ async fn drive(
         );
         m.record_plant(true);
     }
-    session
-        .call(
-            "run",
-            Call::Run {
-                trajectory: "dip".into(),
-            },
-        )
-        .await?;
+    session.run_dip().await?;
     let limit = Duration::from_secs_f64(session.trajectory_duration * 20.0 + 30.0);
     let started = Instant::now();
     let mut last_progress = Instant::now();
