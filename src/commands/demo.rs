@@ -22,7 +22,7 @@ use serde_json::Value;
 use crate::config::{Config, ControllerKind, CyclicMode, Timing, AXES};
 use crate::daemon::core::ControllerFactory;
 use crate::daemon::paper::{ModelTrajectory, PaperController};
-use crate::daemon::record::{missing_cycles, trajectory_run};
+use crate::daemon::record::{missing_cycles, rms, trajectory_run};
 use crate::daemon::{
     Gateway, GatewayOptions, LoopController, LoopRecord, Recorder, Reference, Trajectory,
 };
@@ -135,6 +135,9 @@ pub struct SessionOptions {
     /// lets no time pass while merely enabled, so a settling hold must be
     /// part of the run).
     pub lead_in: Option<f64>,
+    /// Multiplies every axis' following-error limit (`paper`: BC in case 1
+    /// is meant to lose the trajectory, not to trip the safety machine).
+    pub following_error_scale: Option<f64>,
 }
 
 impl Default for SessionOptions {
@@ -150,6 +153,7 @@ impl Default for SessionOptions {
             servo_hz: None,
             record: false,
             lead_in: None,
+            following_error_scale: None,
         }
     }
 }
@@ -192,6 +196,11 @@ impl DemoSession {
             config.rt.core = options.core;
         }
         config.controller.kind = options.controller;
+        if let Some(scale) = options.following_error_scale {
+            for axis in &mut config.axes {
+                axis.following_error_limit *= scale;
+            }
+        }
         // Without privileges these only warn; skip the warnings on a desktop.
         config.rt.mlockall = false;
 
@@ -288,6 +297,17 @@ impl DemoSession {
             })
     }
 
+    /// Starts the session's dip (`run dip`).
+    pub async fn run_dip(&self) -> Result<Value, DemoError> {
+        self.call(
+            "run",
+            Call::Run {
+                trajectory: "dip".into(),
+            },
+        )
+        .await
+    }
+
     /// Waits until the link is up and the loop idle.
     pub async fn wait_idle(&self, timeout: Duration) -> Result<(), DemoError> {
         let end = Instant::now() + timeout;
@@ -370,14 +390,11 @@ impl DemoTrace {
 
     /// Root-mean-square tracking error per axis.
     pub fn rmse(&self) -> [f64; AXES] {
-        let mut sum = [0.0; AXES];
-        for (p, d) in self.position.iter().zip(&self.desired) {
-            for axis in 0..AXES {
-                sum[axis] += (p[axis] - d[axis]).powi(2);
-            }
-        }
-        let n = self.position.len().max(1) as f64;
-        sum.map(|s| (s / n).sqrt())
+        rms(self
+            .position
+            .iter()
+            .zip(&self.desired)
+            .map(|(p, d)| std::array::from_fn(|a| p[a] - d[a])))
     }
 
     /// Largest |error| per axis.
@@ -587,14 +604,7 @@ async fn drive(session: &DemoSession) -> Result<(Vec<LoopRecord>, Vec<String>, S
     session.call("enable", Call::Enable).await?;
     let mut telemetry = session.gateway.telemetry.clone();
     telemetry.borrow_and_update();
-    session
-        .call(
-            "run",
-            Call::Run {
-                trajectory: "dip".into(),
-            },
-        )
-        .await?;
+    session.run_dip().await?;
     let mut started_running = false;
     let mut faults = Vec::new();
     let mut t0 = None;

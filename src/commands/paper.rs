@@ -28,8 +28,9 @@ use super::demo::{DemoError, DemoSession, SessionOptions};
 use super::simulate::{CaseArg, LawArg};
 use crate::config::{ControllerKind, Timing};
 use crate::control::gains::Law;
-use crate::daemon::record::{missing_cycles, rmse, trajectory_run};
+use crate::daemon::record::{missing_cycles, rms, rmse, trajectory_run};
 use crate::daemon::LoopRecord;
+use crate::link::dac_from_volts;
 use crate::operator::Call;
 use crate::plots::{self, FigureOptions, PlotSample, Signal, Trace};
 use crate::simulate::{self, Case, RunOptions, AXIS_NAMES, PAPER_TABLE_3};
@@ -83,6 +84,15 @@ pub enum PaperError {
 /// plant), so the dip starts from rest as `simulate`'s does.
 const LEAD_IN_S: f64 = 1.0;
 
+/// The paper's BC in case 1 leaves the 5 mm following-error limit of the
+/// shipped configuration; these runs reproduce a simulation, so the limits
+/// are widened (to 50 mm on a slider) rather than let the safety stop it.
+const FOLLOWING_ERROR_SCALE: f64 = 10.0;
+
+/// Largest difference between the gateway's measured and the plant's
+/// encoder positions accepted as "the same cycle" (counts).
+const MAX_MISMATCH_COUNTS: f64 = 1.5;
+
 /// Longest offset searched between the plant record and the loop's cycles.
 const MAX_ALIGNMENT: usize = 2000;
 
@@ -107,6 +117,10 @@ pub struct PaperRun {
     /// Largest difference between the gateway's and the plant's encoder
     /// positions over the run (counts; 0 when the wire is exact).
     pub position_mismatch_counts: f64,
+    /// Largest difference between the voltage the gateway commanded in a
+    /// cycle and the one the plant was driven with over the next period
+    /// (motor volts; 0 when the wire is exact).
+    pub voltage_mismatch_v: f64,
     /// Loop overruns during the run (lockstep: should be 0).
     pub overruns: u64,
     /// Wall time of the over-the-wire run (s).
@@ -269,9 +283,12 @@ async fn run_over_the_wire(
         servo_hz: Some(f64::from(super::demo::embedded_config()?.rt.rate_hz)),
         record: true,
         lead_in: Some(LEAD_IN_S),
+        following_error_scale: Some(FOLLOWING_ERROR_SCALE),
         ..SessionOptions::default()
     };
     let session = DemoSession::start(&options)?;
+    let counts_per_unit: [f64; AXES] =
+        std::array::from_fn(|a| session.config.counts_per_unit(a));
     let result = drive(&session, case, hcm).await;
     let timing = session.timing().await;
     session.shutdown().await;
@@ -298,18 +315,22 @@ async fn run_over_the_wire(
         )));
     }
     let sensors = Sensors::from_config(hcm);
-    let (lead, mismatch) = align(run, &plant, &sensors).ok_or_else(|| {
-        failed("the plant record does not match the gateway's encoder positions".into())
-    })?;
-    let truth = &plant[lead..lead + run.len()];
-    let wire = rmse(run);
-    let mut wire_true = [0.0; AXES];
-    for (r, p) in run.iter().zip(truth) {
-        for a in 0..AXES {
-            wire_true[a] += (p.q[a] - r.desired[a]).powi(2);
-        }
+    let (lead, mismatch) = align(run, &plant, &sensors, &counts_per_unit);
+    if mismatch > MAX_MISMATCH_COUNTS {
+        return Err(failed(format!(
+            "the plant record does not match the gateway's encoder positions \
+             (best offset {lead} servo cycles, {mismatch:.1} counts apart; {} records, {} plant entries)",
+            run.len(),
+            plant.len()
+        )));
     }
-    let wire_true = wire_true.map(|s| (s / run.len() as f64).sqrt());
+    let truth = &plant[lead..lead + run.len()];
+    let voltage_mismatch_v = voltage_mismatch(run, &plant[lead..], hcm);
+    let wire = rmse(run);
+    let wire_true = rms(run
+        .iter()
+        .zip(truth)
+        .map(|(r, p)| std::array::from_fn(|a| p.q[a] - r.desired[a])));
     let wire_split = (case == Case::One).then(|| {
         let on = case.disturbance_on_at();
         let split = run.partition_point(|r| r.trajectory_time - LEAD_IN_S < on - 1e-9);
@@ -337,6 +358,7 @@ async fn run_over_the_wire(
         offline_split: None,
         plant_lead_cycles: lead,
         position_mismatch_counts: mismatch,
+        voltage_mismatch_v,
         overruns,
         wall_s,
         trace,
@@ -385,14 +407,7 @@ async fn drive(
         );
         m.record_plant(true);
     }
-    session
-        .call(
-            "run",
-            Call::Run {
-                trajectory: "dip".into(),
-            },
-        )
-        .await?;
+    session.run_dip().await?;
     let limit = Duration::from_secs_f64(session.trajectory_duration * 20.0 + 30.0);
     let started = Instant::now();
     let mut last_progress = Instant::now();
@@ -437,23 +452,49 @@ async fn drive(
 /// The offset of the plant record (one entry per servo cycle, from the
 /// restart) at which its encoder positions equal the gateway's measured
 /// positions cycle by cycle; with the largest difference (counts).
-fn align(run: &[LoopRecord], plant: &[PlantRecord], sensors: &Sensors) -> Option<(usize, f64)> {
+fn align(
+    run: &[LoopRecord],
+    plant: &[PlantRecord],
+    sensors: &Sensors,
+    gateway_counts_per_unit: &[f64; AXES],
+) -> (usize, f64) {
     let mismatch = |lead: usize, step: usize| -> f64 {
         let mut worst = 0.0f64;
         for (r, p) in run.iter().zip(&plant[lead..]).step_by(step) {
             let counts = sensors.encoder_counts(&p.q);
             for a in 0..AXES {
-                let measured = r.position[a] * sensors.counts_per_unit[a];
-                worst = worst.max((measured - counts[a] as f64).abs());
+                // The count the gateway read, undoing its own scaling.
+                let read = r.position[a] * gateway_counts_per_unit[a];
+                worst = worst.max((read - counts[a] as f64).abs());
             }
         }
         worst
     };
-    let last = plant.len().checked_sub(run.len())?.min(MAX_ALIGNMENT);
+    let Some(last) = plant.len().checked_sub(run.len()) else {
+        return (0, f64::INFINITY);
+    };
     // Coarse on every 25th cycle, then every cycle at the best.
-    let lead = (0..=last).min_by(|&a, &b| mismatch(a, 25).total_cmp(&mismatch(b, 25)))?;
-    let worst = mismatch(lead, 1);
-    (worst < 1.5).then_some((lead, worst))
+    let lead = (0..=last.min(MAX_ALIGNMENT))
+        .min_by(|&a, &b| mismatch(a, 25).total_cmp(&mismatch(b, 25)))
+        .unwrap_or(0);
+    (lead, mismatch(lead, 1))
+}
+
+/// The largest difference between what the gateway commanded in cycle j
+/// (through its DAC scaling) and the voltage the plant held over the
+/// period after it (plant entry j + 1), motor volts.
+fn voltage_mismatch(run: &[LoopRecord], plant: &[PlantRecord], hcm: &HcmConfig) -> f64 {
+    let volts_per_count = hcm.drive.dac_full_scale_volts * hcm.drive.amplifier_gain / 32767.0;
+    let limit = hcm.drive.voltage_limit;
+    let mut worst = 0.0f64;
+    for (r, p) in run.iter().zip(plant.iter().skip(1)) {
+        for a in 0..AXES {
+            let commanded =
+                (f64::from(dac_from_volts(r.voltage[a])) * volts_per_count).clamp(-limit, limit);
+            worst = worst.max((commanded - p.u[a]).abs());
+        }
+    }
+    worst
 }
 
 /// One cycle for the figures: the loop's record and the plant's truth.
@@ -562,6 +603,7 @@ impl PaperReport {
                     "ratio": per_axis(&ratio(&r.wire, &r.offline)),
                     "plant_lead_cycles": r.plant_lead_cycles,
                     "position_mismatch_counts": r.position_mismatch_counts,
+                    "voltage_mismatch_v": r.voltage_mismatch_v,
                     "overruns": r.overruns,
                     "wall_s": r.wall_s,
                 });
@@ -676,12 +718,13 @@ impl std::fmt::Display for PaperReport {
             writeln!(
                 f,
                 "case {} {:<9}: {} cycles, plant restarted {} cycles before the dip, \
-                 wire vs plant encoder ≤ {:.1} counts, {} overruns, {:.1} s wall",
+                 wire vs plant encoder ≤ {:.1} counts and voltage ≤ {:.1e} V, {} overruns, {:.1} s wall",
                 r.case.number(),
                 r.law.display_name(),
                 r.cycles,
                 r.plant_lead_cycles,
                 r.position_mismatch_counts,
+                r.voltage_mismatch_v,
                 r.overruns,
                 r.wall_s
             )?;
