@@ -265,6 +265,9 @@ pub enum Refusal {
     NotEnabled,
     /// A trajectory is running or stopping.
     InMotion,
+    /// The amplifiers are on (Enabled, holding position): the request needs
+    /// them off.
+    AmplifiersOn,
     /// The machine is in Fault; `reset` first.
     Faulted(FaultCause),
     /// A limit switch is active on this axis.
@@ -288,6 +291,9 @@ impl fmt::Display for Refusal {
             Self::InMotion => {
                 f.write_str("a trajectory is running or stopping; send `stop` (or `estop`) first")
             }
+            Self::AmplifiersOn => f.write_str(
+                "the amplifiers are enabled (holding position); send `disable` first",
+            ),
             Self::Faulted(cause) => write!(f, "latched fault ({cause}); send `reset` first"),
             Self::LimitActive { axis, side } => write!(
                 f,
@@ -502,7 +508,8 @@ impl Safety {
                 }
                 _ => Ok(()),
             },
-            State::Enabled | State::Running | State::Stopping => Err(Refusal::InMotion),
+            State::Enabled => Err(Refusal::AmplifiersOn),
+            State::Running | State::Stopping => Err(Refusal::InMotion),
         }
     }
 
@@ -520,7 +527,8 @@ impl Safety {
             State::Idle => Ok(()),
             State::Disconnected => Err(Refusal::NotConnected),
             State::Fault => Err(Refusal::Faulted(self.fault.unwrap_or(FaultCause::LinkLost))),
-            State::Enabled | State::Running | State::Stopping => Err(Refusal::InMotion),
+            State::Enabled => Err(Refusal::AmplifiersOn),
+            State::Running | State::Stopping => Err(Refusal::InMotion),
         }
     }
 

@@ -509,12 +509,52 @@ fn guards_for_controller_gains_and_passthrough() {
     assert!(idle.may_change_gains().is_ok());
     assert!(idle.may_passthrough().is_ok());
     let enabled = in_state(State::Enabled);
-    assert_eq!(enabled.may_change_controller(), Err(Refusal::InMotion));
+    assert_eq!(enabled.may_change_controller(), Err(Refusal::AmplifiersOn));
     assert!(enabled.may_change_gains().is_ok());
-    assert_eq!(enabled.may_passthrough(), Err(Refusal::InMotion));
+    assert_eq!(enabled.may_passthrough(), Err(Refusal::AmplifiersOn));
     let running = in_state(State::Running);
     assert_eq!(running.may_change_gains(), Err(Refusal::InMotion));
     let disc = in_state(State::Disconnected);
     assert_eq!(disc.may_passthrough(), Err(Refusal::NotConnected));
     let _ = AxisSet::ALL;
+}
+
+/// `pmac.command` is allowed only while idle; every other state refuses it
+/// with the reason that is true there and names the request that helps
+/// (before the fix Enabled said "a trajectory is running or stopping").
+#[test]
+fn passthrough_refusal_reasons_in_every_state() {
+    for state in State::ALL {
+        let refusal = in_state(state).may_passthrough().err();
+        let text = refusal.map(|r| r.to_string()).unwrap_or_default();
+        match state {
+            State::Idle => assert_eq!(refusal, None),
+            State::Disconnected => {
+                assert_eq!(refusal, Some(Refusal::NotConnected));
+                assert_eq!(text, "not connected to the UMAC");
+            }
+            State::Enabled => {
+                assert_eq!(refusal, Some(Refusal::AmplifiersOn));
+                assert!(text.contains("amplifiers are enabled"), "{text}");
+                assert!(text.contains("send `disable` first"), "{text}");
+                assert!(!text.contains("trajectory"), "{text}");
+            }
+            State::Running | State::Stopping => {
+                assert_eq!(refusal, Some(Refusal::InMotion));
+                assert!(
+                    text.contains("a trajectory is running or stopping"),
+                    "{text}"
+                );
+                assert!(text.contains("`stop`"), "{text}");
+            }
+            State::Fault => {
+                assert!(matches!(
+                    refusal,
+                    Some(Refusal::Faulted(FaultCause::EmergencyStop))
+                ));
+                assert!(text.contains("emergency stop"), "{text}");
+                assert!(text.contains("send `reset` first"), "{text}");
+            }
+        }
+    }
 }

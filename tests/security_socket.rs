@@ -111,14 +111,28 @@ fn oversize_requests_are_refused_and_pmac_command_only_while_idle() {
         assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
         let (code, msg) = c.err("pmac.command", json!({ "command": "#1K" })).await;
         assert_eq!(code, -32000, "{msg}");
+        assert!(
+            msg.starts_with("refused while enabled: the amplifiers are enabled")
+                && msg.contains("send `disable` first"),
+            "{msg}"
+        );
         println!("SECURITY | pmac.command while enabled: {code} `{msg}` |");
         c.ok("run", json!({ "trajectory": "short" })).await;
         let (code, msg) = c.err("pmac.command", json!({ "command": "I10" })).await;
         assert_eq!(code, -32000, "{msg}");
+        assert!(
+            msg.starts_with("refused while running: a trajectory is running or stopping"),
+            "{msg}"
+        );
         println!("SECURITY | pmac.command while running: {code} `{msg}` |");
         assert_eq!(c.ok("estop", json!({})).await["state"], "fault");
         let (code, msg) = c.err("pmac.command", json!({ "command": "I10" })).await;
         assert_eq!(code, -32000, "{msg}");
+        assert!(
+            msg.starts_with("refused while fault: latched fault (emergency stop")
+                && msg.ends_with("send `reset` first"),
+            "{msg}"
+        );
         println!("SECURITY | pmac.command in fault: {code} `{msg}` |");
         assert_eq!(c.ok("reset", json!({})).await["state"], "idle");
         let r = c.ok("pmac.command", json!({ "command": "I10" })).await;

@@ -184,6 +184,7 @@ impl Core for LoopCore {
             Call::ControllerSet { controller } => {
                 match self.state() {
                     State::Disconnected | State::Idle => {}
+                    State::Enabled => return Err(self.refused(Refusal::AmplifiersOn)),
                     _ => return Err(self.refused(Refusal::InMotion)),
                 }
                 let mut next = self.controller.clone();
