@@ -1,16 +1,21 @@
 //! The operator socket's request handling, line by line, without the socket:
-//! `rpc::parse`, `methods::parse` and a core, glued as the server's
-//! connection loop glues them (whitespace-only lines skipped, a reply only
-//! for requests with an id and for malformed lines). The core is a stand-in
+//! the server's own sans-IO `operator::session::Connection` (the code the
+//! socket runs for every line, subscriptions' bookkeeping included) on a
+//! session whose calls go straight to a core. The core is a stand-in
 //! for the daemon's loop core: the socket tests' `FakeCore` (the real safety
 //! state machine, the shipped gains, a `dip` trajectory, a scripted UMAC).
 
 use std::sync::OnceLock;
 
+use std::future::Future;
+use std::task::{Context, Poll, Waker};
+
 use hcm_gateway::config::{Config, Gains};
-use hcm_gateway::operator::methods::{self, Method};
-use hcm_gateway::operator::rpc::{self, RpcError};
-use hcm_gateway::operator::{Call, Core};
+use hcm_gateway::operator::lines::Frame;
+use hcm_gateway::operator::methods;
+use hcm_gateway::operator::rpc;
+use hcm_gateway::operator::session::{Connection, Limits, Session};
+use hcm_gateway::operator::{Call, CallError, Core, ServerSettings};
 use hcm_gateway::safety::State;
 use serde_json::{json, Map, Value};
 
@@ -44,44 +49,83 @@ pub use fake_core::FakeCore;
 /// The fake core on the shipped configuration with a `dip` trajectory: Idle.
 /// (The configuration is parsed once: parsing costs more than a request.)
 pub fn stand_in_core() -> FakeCore {
+    let core = FakeCore::new(shipped_config());
+    assert_eq!(core.safety.state(), State::Idle);
+    core
+}
+
+/// The shipped configuration with a `dip` trajectory, parsed once.
+fn shipped_config() -> &'static Config {
     static CONFIG: OnceLock<Config> = OnceLock::new();
-    let config = CONFIG.get_or_init(|| {
+    CONFIG.get_or_init(|| {
         let text = include_str!("../../config/hcm-gateway.toml");
         let mut config = Config::parse(text, "config/hcm-gateway.toml".as_ref())
             .unwrap_or_else(|e| panic!("the shipped configuration does not parse: {e}"));
         config.trajectories.insert("dip".into(), "dip.toml".into());
         config
-    });
-    let core = FakeCore::new(config);
-    assert_eq!(core.safety.state(), State::Idle);
-    core
+    })
 }
 
-/// What the connection loop would do with one line: the reply line, if any.
-/// Subscriptions need the connection's tasks: for `subscribe` and
-/// `unsubscribe` only the parse is exercised and no reply is produced.
-pub fn handle_line(core: &mut impl Core, line: &[u8]) -> Option<String> {
-    let line = line.strip_suffix(b"\r").unwrap_or(line);
-    if line.iter().all(u8::is_ascii_whitespace) {
-        return None;
-    }
-    let request = match rpc::parse(line) {
-        Err(m) => return Some(rpc::error(&m.id, &m.error)),
-        Ok(request) => request,
-    };
-    let outcome: Result<Value, RpcError> = match methods::parse(&request.method, request.params) {
-        Err(e) => Err(e),
-        Ok(Method::Core(call)) => {
-            check_call(&call);
-            core.call(call).map_err(|e| e.to_rpc())
+/// The fuzz target's side of a connection: calls go straight to the
+/// stand-in core (after the checks every parsed call must pass); telemetry
+/// feeds are only counted (they need the socket's tasks).
+pub struct FakeSession<C> {
+    pub core: C,
+    next_subscription: u64,
+}
+
+impl<C: Core> FakeSession<C> {
+    pub fn new(core: C) -> Self {
+        Self {
+            core,
+            next_subscription: 1,
         }
-        Ok(Method::Methods) => Ok(json!(methods::METHODS)),
-        Ok(Method::Subscribe { .. } | Method::Unsubscribe { .. }) => return None,
-    };
-    request.id.map(|id| match outcome {
-        Ok(result) => rpc::result(&id, result),
-        Err(e) => rpc::error(&id, &e),
-    })
+    }
+}
+
+impl<C: Core> Session for FakeSession<C> {
+    type Feed = ();
+
+    fn call(
+        &mut self,
+        call: Call,
+    ) -> impl std::future::Future<Output = Result<Value, CallError>> + Send {
+        check_call(&call);
+        std::future::ready(self.core.call(call))
+    }
+
+    fn next_subscription(&mut self) -> u64 {
+        self.next_subscription += 1;
+        self.next_subscription - 1
+    }
+
+    fn start_feed(&mut self, _id: u64, _rate_hz: f64) {}
+
+    fn stop_feed(&mut self, _feed: ()) {}
+
+    fn feed_running(&self, _feed: &()) -> bool {
+        true
+    }
+}
+
+/// The server's limits for the shipped configuration.
+pub fn limits() -> Limits {
+    Limits::from(&ServerSettings::from(&shipped_config().operator))
+}
+
+/// What the server does with one line (the same `session::Connection`
+/// code): the reply line, if any. The fake session's calls complete at
+/// once, so one poll finishes the handling.
+pub fn handle_line<C: Core>(
+    connection: &mut Connection<FakeSession<C>>,
+    line: &[u8],
+) -> Option<String> {
+    let mut handling = std::pin::pin!(connection.handle(Frame::Line(line)));
+    let mut context = Context::from_waker(Waker::noop());
+    match handling.as_mut().poll(&mut context) {
+        Poll::Ready(reply) => reply,
+        Poll::Pending => panic!("handling {line:?} waited on a core that answers at once"),
+    }
 }
 
 /// What a parsed call must satisfy whatever the line was.
@@ -187,26 +231,24 @@ fn check_error(e: &Map<String, Value>, reply: &str) {
 /// no reply; accepted gains round-trip; the core's state is always a named
 /// safety state.
 pub fn request_lines(data: &[u8]) {
-    let mut core = stand_in_core();
+    let mut connection = Connection::new(FakeSession::new(stand_in_core()), limits());
     for raw in data.split(|&b| b == b'\n').take(MAX_LINES) {
         let line = raw.strip_suffix(b"\r").unwrap_or(raw);
-        let reply = handle_line(&mut core, line);
+        let reply = handle_line(&mut connection, line);
         let blank = line.iter().all(u8::is_ascii_whitespace);
         let parsed = rpc::parse(line);
         match (&reply, &parsed) {
             (Some(r), _) => check_reply(r, &expected_id(line)),
             (None, Err(_)) => assert!(blank, "no reply to a malformed line {line:?}"),
-            (None, Ok(request)) => {
-                let subscription = matches!(request.method.as_str(), "subscribe" | "unsubscribe");
-                assert!(
-                    blank || subscription || request.id.is_none(),
-                    "no reply to a request with an id: {line:?}"
-                );
-            }
+            (None, Ok(request)) => assert!(
+                blank || request.id.is_none(),
+                "no reply to a request with an id: {line:?}"
+            ),
         }
         if let (Some(r), Ok(request)) = (&reply, &parsed) {
             assert!(request.id.is_some(), "a reply to a notification: {r}");
         }
     }
-    assert!(!core.safety.state().name().is_empty());
+    assert!(connection.subscriptions() <= limits().max_subscriptions);
+    assert!(!connection.session().core.safety.state().name().is_empty());
 }

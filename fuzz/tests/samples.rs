@@ -106,3 +106,36 @@ fn config_load_samples() {
         config::load(input);
     }
 }
+
+/// The fuzz target runs the server's own line handling: subscriptions are
+/// numbered, bounded per connection (the fifth is −32005) and released by
+/// `unsubscribe`, as on the socket.
+#[test]
+fn operator_line_runs_the_servers_subscription_bookkeeping() {
+    use hcm_gateway::operator::session::Connection;
+    use hcm_gateway_fuzz::operator::{handle_line, limits, stand_in_core, FakeSession};
+    let mut c = Connection::new(FakeSession::new(stand_in_core()), limits());
+    let sub = br#"{"jsonrpc":"2.0","id":1,"method":"subscribe","params":{"rate_hz":10}}"#;
+    for n in 1..=4 {
+        let r = handle_line(&mut c, sub).expect("a reply");
+        assert!(r.contains(&format!("\"subscription\":{n}")), "{r}");
+    }
+    let r = handle_line(&mut c, sub).expect("a reply");
+    assert!(r.contains("-32005"), "{r}");
+    let r = handle_line(
+        &mut c,
+        br#"{"jsonrpc":"2.0","id":2,"method":"subscribe","params":{"rate_hz":1000}}"#,
+    )
+    .expect("a reply");
+    assert!(r.contains("-32602") && r.contains("rate_hz"), "{r}");
+    let r = handle_line(
+        &mut c,
+        br#"{"jsonrpc":"2.0","id":3,"method":"unsubscribe","params":{"subscription":2}}"#,
+    )
+    .expect("a reply");
+    assert!(r.contains("\"result\""), "{r}");
+    assert_eq!(c.subscriptions(), 3);
+    assert!(handle_line(&mut c, sub)
+        .expect("a reply")
+        .contains("\"subscription\":5"));
+}

@@ -7,6 +7,7 @@ pub mod lines;
 pub mod methods;
 pub mod rpc;
 pub mod server;
+pub mod session;
 pub mod telemetry;
 
 pub use self::core::{spawn_core, Call, CallError, Core, CoreHandle};

@@ -1,7 +1,8 @@
 //! The operator socket server: a Unix stream socket (parent directory
 //! created, a stale socket removed, mode 0660), several clients at once up
 //! to a bound, one JSON-RPC object per line with a bounded length, and
-//! telemetry subscriptions. Malformed input gets an error reply and the
+//! telemetry subscriptions. Each line is handled by `session` (the same
+//! code the fuzz target runs); malformed input gets an error reply and the
 //! server carries on.
 
 use std::future::Future;
@@ -17,15 +18,14 @@ use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{mpsc, watch, Semaphore};
 use tokio::task::{JoinHandle, JoinSet};
 
-use super::core::CoreHandle;
-use super::lines::{Frame, LineReader};
-use super::methods::{self, Method, METHODS};
+use super::core::{Call, CallError, CoreHandle};
+use super::lines::LineReader;
 use super::rpc::{self, RpcError};
+use super::session::{Connection, Limits, Session};
 use super::telemetry::TelemetryFrame;
 use crate::config::OperatorConfig;
 
-/// Lowest telemetry rate a subscriber may ask for.
-pub const MIN_TELEMETRY_HZ: f64 = 0.1;
+pub use super::session::MIN_TELEMETRY_HZ;
 /// Lines queued for one client before notifications are dropped.
 const OUTBOX: usize = 256;
 
@@ -69,6 +69,16 @@ impl From<&OperatorConfig> for ServerSettings {
             max_clients: c.max_clients,
             telemetry_max_hz: c.telemetry_max_hz,
             max_subscriptions: 4,
+        }
+    }
+}
+
+impl From<&ServerSettings> for Limits {
+    fn from(s: &ServerSettings) -> Self {
+        Self {
+            max_line_bytes: s.max_line_bytes,
+            telemetry_max_hz: s.telemetry_max_hz,
+            max_subscriptions: s.max_subscriptions,
         }
     }
 }
@@ -185,6 +195,45 @@ async fn refuse(mut stream: UnixStream, max: usize) {
     let _ = tokio::time::timeout(Duration::from_secs(1), stream.write_all(line.as_bytes())).await;
 }
 
+/// The server's side of a connection's [`Session`]: calls go to the core
+/// through its handle, telemetry feeds are tasks writing to the outbox.
+struct SocketSession {
+    shared: Arc<Shared>,
+    outbox: mpsc::Sender<String>,
+}
+
+impl Session for SocketSession {
+    type Feed = JoinHandle<()>;
+
+    fn call(&mut self, call: Call) -> impl Future<Output = Result<Value, CallError>> + Send {
+        let core = self.shared.core.clone();
+        async move { core.call(call).await }
+    }
+
+    fn next_subscription(&mut self) -> u64 {
+        self.shared
+            .next_subscription
+            .fetch_add(1, Ordering::Relaxed)
+    }
+
+    fn start_feed(&mut self, id: u64, rate_hz: f64) -> JoinHandle<()> {
+        tokio::spawn(telemetry_feed(
+            id,
+            rate_hz,
+            self.shared.telemetry.clone(),
+            self.outbox.clone(),
+        ))
+    }
+
+    fn stop_feed(&mut self, feed: JoinHandle<()>) {
+        feed.abort();
+    }
+
+    fn feed_running(&self, feed: &JoinHandle<()>) -> bool {
+        !feed.is_finished()
+    }
+}
+
 async fn connection(stream: UnixStream, shared: Arc<Shared>) {
     let (read, mut write) = stream.into_split();
     let (tx, mut rx) = mpsc::channel::<String>(OUTBOX);
@@ -196,48 +245,21 @@ async fn connection(stream: UnixStream, shared: Arc<Shared>) {
             }
         }
     });
-    let max = shared.settings.max_line_bytes;
-    let mut lines = LineReader::new(BufReader::new(read), max);
-    let mut subscriptions: Vec<(u64, JoinHandle<()>)> = Vec::new();
-    loop {
-        let parsed = match lines.next().await {
-            Ok(Some(Frame::Overlong)) => Err(rpc::Malformed {
-                id: Value::Null,
-                error: RpcError::new(
-                    rpc::INVALID_REQUEST,
-                    format!("invalid request: line longer than {max} bytes; discarded"),
-                ),
-            }),
-            Ok(Some(Frame::Line(bytes))) if bytes.iter().all(u8::is_ascii_whitespace) => continue,
-            Ok(Some(Frame::Line(bytes))) => rpc::parse(bytes),
-            Ok(None) | Err(_) => break,
-        };
-        let reply = match parsed {
-            Err(m) => Some(rpc::error(&m.id, &m.error)),
-            Ok(request) => {
-                let outcome = dispatch(
-                    &shared,
-                    &tx,
-                    &mut subscriptions,
-                    request.method,
-                    request.params,
-                )
-                .await;
-                request.id.map(|id| match outcome {
-                    Ok(result) => rpc::result(&id, result),
-                    Err(e) => rpc::error(&id, &e),
-                })
-            }
-        };
-        if let Some(line) = reply {
+    let limits = Limits::from(&shared.settings);
+    let mut lines = LineReader::new(BufReader::new(read), limits.max_line_bytes);
+    let session = SocketSession {
+        shared: shared.clone(),
+        outbox: tx.clone(),
+    };
+    let mut requests = Connection::new(session, limits);
+    while let Ok(Some(frame)) = lines.next().await {
+        if let Some(line) = requests.handle(frame).await {
             if tx.send(line).await.is_err() {
                 break;
             }
         }
     }
-    for (_, task) in subscriptions {
-        task.abort();
-    }
+    requests.close();
     drop(tx);
     // Flush what is queued, but never wait long on a client that stopped reading.
     if tokio::time::timeout(Duration::from_secs(1), &mut writer)
@@ -245,57 +267,6 @@ async fn connection(stream: UnixStream, shared: Arc<Shared>) {
         .is_err()
     {
         writer.abort();
-    }
-}
-
-async fn dispatch(
-    shared: &Arc<Shared>,
-    tx: &mpsc::Sender<String>,
-    subscriptions: &mut Vec<(u64, JoinHandle<()>)>,
-    method: String,
-    params: serde_json::Map<String, Value>,
-) -> Result<Value, RpcError> {
-    match methods::parse(&method, params)? {
-        Method::Core(call) => shared.core.call(call).await.map_err(|e| e.to_rpc()),
-        Method::Methods => Ok(json!(METHODS)),
-        Method::Subscribe { rate_hz } => {
-            let max = shared.settings.telemetry_max_hz;
-            if !(rate_hz.is_finite() && (MIN_TELEMETRY_HZ..=max).contains(&rate_hz)) {
-                return Err(RpcError::invalid_params(format!(
-                    "invalid params for subscribe: `rate_hz` must be in {MIN_TELEMETRY_HZ}..={max}, got {rate_hz}"
-                )));
-            }
-            subscriptions.retain(|(_, t)| !t.is_finished());
-            if subscriptions.len() >= shared.settings.max_subscriptions {
-                return Err(RpcError::new(
-                    rpc::TOO_MANY_SUBSCRIPTIONS,
-                    format!(
-                        "this connection already has {} subscriptions (the most allowed); unsubscribe first",
-                        subscriptions.len()
-                    ),
-                ));
-            }
-            let id = shared.next_subscription.fetch_add(1, Ordering::Relaxed);
-            let task = tokio::spawn(telemetry_feed(
-                id,
-                rate_hz,
-                shared.telemetry.clone(),
-                tx.clone(),
-            ));
-            subscriptions.push((id, task));
-            Ok(json!({ "subscription": id, "rate_hz": rate_hz }))
-        }
-        Method::Unsubscribe { subscription } => {
-            match subscriptions.iter().position(|(id, _)| *id == subscription) {
-                Some(i) => {
-                    subscriptions.swap_remove(i).1.abort();
-                    Ok(json!({ "subscription": subscription }))
-                }
-                None => Err(RpcError::invalid_params(format!(
-                    "invalid params for unsubscribe: no subscription {subscription} on this connection"
-                ))),
-            }
-        }
     }
 }
 
