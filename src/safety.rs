@@ -6,7 +6,7 @@
 use std::fmt;
 use std::time::Duration;
 
-use crate::config::{Config, AXES};
+use crate::config::{AxisKind, Config, AXES};
 
 /// The machine's state, as operators see it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -70,6 +70,16 @@ impl AxisSet {
         if axis < AXES {
             self.0 |= 1 << axis;
         }
+    }
+    /// The set of one axis.
+    pub fn only(axis: usize) -> AxisSet {
+        let mut s = AxisSet::EMPTY;
+        s.insert(axis);
+        s
+    }
+    /// Every axis of either set.
+    pub fn union(self, other: AxisSet) -> AxisSet {
+        AxisSet(self.0 | other.0)
     }
     pub fn is_empty(self) -> bool {
         self.0 == 0
@@ -403,6 +413,9 @@ pub struct SafetyParams {
     pub overrun_streak_limit: u32,
     pub missed_cycle_limit: u32,
     pub encoder_jump_factor: f64,
+    /// For each axis, the axes mechanically coupled to it (itself
+    /// included): an axis cut by its own fault takes these with it.
+    pub coupled: [AxisSet; AXES],
 }
 
 impl SafetyParams {
@@ -429,7 +442,26 @@ impl SafetyParams {
             overrun_streak_limit: config.safety.overrun_streak_limit,
             missed_cycle_limit: config.umac.missed_cycle_limit,
             encoder_jump_factor: config.safety.encoder_jump_factor,
+            coupled: Self::couplings(&std::array::from_fn(|k| config.axes[k].kind)),
         }
+    }
+
+    /// The axes of one kind are joined by the tie rod: the four sliders
+    /// by its bending (left against right platform), the two turnover
+    /// wheels by its torsion, the two travel carriages by the line they
+    /// carry. Braking one of them while its partners keep driving winds
+    /// the rod up (e.g. 7 mrad of torsion, ≈ 220 N·m, on the wheels), and the
+    /// stored energy snaps the axes when the brakes release at `enable`.
+    pub fn couplings(kinds: &[AxisKind; AXES]) -> [AxisSet; AXES] {
+        std::array::from_fn(|axis| {
+            let mut set = AxisSet::EMPTY;
+            for (other, kind) in kinds.iter().enumerate() {
+                if *kind == kinds[axis] {
+                    set.insert(other);
+                }
+            }
+            set
+        })
     }
 }
 
@@ -759,11 +791,11 @@ impl Safety {
                 None
             };
             if let Some(side) = side {
-                self.zero_axes.insert(axis);
+                self.cut_with_coupled(axis);
                 cause = cause.or(Some(FaultCause::LimitSwitch { axis, side }));
             }
             if fb.amp_fault.contains(axis) {
-                self.zero_axes.insert(axis);
+                self.cut_with_coupled(axis);
                 cause = cause.or(Some(FaultCause::AmplifierFault { axis }));
             }
         }
@@ -824,9 +856,19 @@ impl Safety {
                 cause,
                 FaultCause::LimitSwitch { .. } | FaultCause::AmplifierFault { .. }
             ) {
-                self.zero_axes.insert(axis);
+                self.cut_with_coupled(axis);
             }
         }
+    }
+
+    /// Zeroes `axis` at once, and the axes coupled to it: they must brake
+    /// together, not keep driving against a braked partner.
+    fn cut_with_coupled(&mut self, axis: usize) {
+        let coupled = self.params.coupled.get(axis).copied();
+        self.zero_axes = self
+            .zero_axes
+            .union(AxisSet::only(axis))
+            .union(coupled.unwrap_or(AxisSet::EMPTY));
     }
 
     /// Latches a first fault, or makes a stop in progress immediate when a

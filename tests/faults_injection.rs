@@ -127,6 +127,23 @@ fn amplifier_fault() {
     });
 }
 
+/// An amplifier fault on wheel φ2: φ1 (joined to it by the tie rod's
+/// torsion) must brake with it, or the rod winds up during the others'
+/// controlled ramp and snaps φ1 past its max speed at the next `enable`
+/// (an `encoder_jump` at once; this test failed so before the fix).
+#[test]
+fn amplifier_fault_on_a_wheel() {
+    run(&Scenario {
+        name: "amplifier fault on axis 6 (wheel phi2)",
+        inject: "SIM FAULT AMP 6 ON",
+        causes: &["amplifier_fault"],
+        axis: Some(6),
+        safe_within: CONTROLLED,
+        axis_within: Duration::from_millis(50),
+        release_jumps: false,
+    });
+}
+
 /// SIGKILL leaves the host unable to stop anything: the UMAC-side heartbeat
 /// watchdog PLC (downloaded by the daemon at link set-up) must zero every
 /// DAC and amplifier enable. Recovery needs a new daemon (no `reset` is

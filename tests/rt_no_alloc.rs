@@ -99,6 +99,7 @@ fn fake_cycle() -> FakeCycle {
         overrun_streak_limit: 1000,
         missed_cycle_limit: 3,
         encoder_jump_factor: 3.0,
+        coupled: SafetyParams::couplings(&hcm_gateway::config::AxisKind::LAYOUT),
     };
     FakeCycle {
         safety: Safety::new(params),

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use hcm_gateway::config::AXES;
+use hcm_gateway::config::{AxisKind, AXES};
 use hcm_gateway::safety::{
     Action, AxisLimits, AxisSet, Event, FaultCause, Feedback, LimitSide, Outputs, Refusal, Safety,
     SafetyParams, State, StopKind,
@@ -24,6 +24,7 @@ fn params() -> SafetyParams {
         overrun_streak_limit: 5,
         missed_cycle_limit: 3,
         encoder_jump_factor: 3.0,
+        coupled: SafetyParams::couplings(&AxisKind::LAYOUT),
     }
 }
 
@@ -215,7 +216,10 @@ fn limit_switch_cuts_that_axis_at_once_and_ramps_the_others() {
     let mut volts = [3.0; AXES];
     v.apply(&mut volts);
     assert_eq!(volts[2], 0.0, "the tripped axis is zero in the same cycle");
-    assert_eq!(volts[1], 3.0);
+    for coupled in [0, 1, 3] {
+        assert_eq!(volts[coupled], 0.0, "slider {coupled} brakes with slider 2");
+    }
+    assert_eq!(&volts[4..], &[3.0; 4], "wheels and travel ramp under control");
     assert_eq!(cause.to_string(), "axis 3: + limit switch tripped");
     let minus = FaultCause::LimitSwitch {
         axis: 0,
@@ -557,4 +561,43 @@ fn passthrough_refusal_reasons_in_every_state() {
             }
         }
     }
+}
+
+/// An amplifier fault on wheel φ2 (axis 6) cuts φ1 with it in the same
+/// cycle: the two wheels are joined by the tie rod's torsion, and φ1 driven
+/// on along the ramp against a braked φ2 wound the rod up (≈ 7–13 mrad),
+/// which snapped φ1 faster than its max speed at the next `enable`
+/// (`encoder_jump` at once). Sliders and travel still ramp under control.
+/// Before the fix only φ2 was zeroed and this test fails.
+#[test]
+fn an_axis_cut_by_its_own_fault_takes_its_coupled_axes_with_it() {
+    let (mut s, v) = fault_case(|fb, out| {
+        fb.amp_fault.insert(5);
+        out.voltage = [3.0; AXES];
+    });
+    assert_eq!(v.raised, Some(FaultCause::AmplifierFault { axis: 5 }));
+    assert!(matches!(v.action, Action::Ramp { .. }), "{v:?}");
+    let mut volts = [3.0; AXES];
+    v.apply(&mut volts);
+    assert_eq!(volts, [3.0, 3.0, 3.0, 3.0, 0.0, 0.0, 3.0, 3.0]);
+    // Still cut in the following cycles of the ramp, until reset.
+    let mut fb = Feedback::default();
+    fb.amp_fault.insert(5);
+    let v = s.check(&fb, &Outputs::default(), Duration::from_millis(10));
+    assert!(v.zero_axes.contains(4) && v.zero_axes.contains(5), "{v:?}");
+    assert!(
+        !v.zero_axes.contains(0) && !v.zero_axes.contains(6),
+        "{v:?}"
+    );
+    s.handle(Event::Reset, Duration::from_millis(600)).unwrap();
+    let v = s.check(
+        &Feedback::default(),
+        &Outputs::default(),
+        Duration::from_millis(601),
+    );
+    assert!(v.zero_axes.is_empty(), "{v:?}");
+    let groups = SafetyParams::couplings(&AxisKind::LAYOUT);
+    assert_eq!(groups[0], AxisSet(0b0000_1111));
+    assert_eq!(groups[5], AxisSet(0b0011_0000));
+    assert_eq!(groups[7], AxisSet(0b1100_0000));
 }
