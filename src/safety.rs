@@ -114,6 +114,8 @@ pub enum FaultCause {
         axis: usize,
         step: f64,
         max: f64,
+        /// The most time that can have passed between the two readings.
+        elapsed: Duration,
     },
     AmplifierFault {
         axis: usize,
@@ -199,10 +201,16 @@ impl fmt::Display for FaultCause {
                 "axis {}: following error {error:.6} exceeds its limit {limit}",
                 axis + 1
             ),
-            Self::EncoderJump { axis, step, max } => write!(
+            Self::EncoderJump {
+                axis,
+                step,
+                max,
+                elapsed,
+            } => write!(
                 f,
-                "axis {}: encoder jumped {step:.6} in one cycle, more than the physical speed allows ({max:.6}); encoder or cabling suspect",
-                axis + 1
+                "axis {}: encoder jumped {step:.6} in {:.1} ms, more than the physical speed allows ({max:.6}); encoder or cabling suspect",
+                axis + 1,
+                elapsed.as_secs_f64() * 1e3
             ),
             Self::AmplifierFault { axis } => {
                 write!(f, "axis {}: amplifier reports a fault", axis + 1)
@@ -344,6 +352,24 @@ pub struct Feedback {
     pub missed_cycles: u32,
     /// Consecutive cycles that overran their period.
     pub overrun_streak: u32,
+    /// When the reading can have been taken, on the `check` clock: not
+    /// before `read_after` (its request was sent) and not after `read_by`
+    /// (its reply was in). A reply that came a cycle late was read up to a
+    /// cycle earlier than the cycle that receives it. Both zero: taken at
+    /// the cycle's time.
+    pub read_after: Duration,
+    pub read_by: Duration,
+}
+
+impl Feedback {
+    /// The window in which the reading was taken, `(after, by)`.
+    fn read_window(&self, now: Duration) -> (Duration, Duration) {
+        if self.read_by.is_zero() {
+            (now, now)
+        } else {
+            (self.read_after.min(self.read_by), self.read_by)
+        }
+    }
 }
 
 /// What the controller wants to output this cycle.
@@ -764,19 +790,31 @@ impl Safety {
         Ok(())
     }
 
+    /// Judges each axis's step since the last reading against the most
+    /// time that can have passed between the two: from the earliest the
+    /// last reading can have been taken to the latest this one can
+    /// (missed cycles, skipped periods and a late reply included), at
+    /// least one period.
     fn check_encoders(&mut self, fb: &Feedback, now: Duration) -> Option<FaultCause> {
         let mut cause = None;
-        if let Some((last, at)) = self.last_position {
-            let dt = now.saturating_sub(at).max(self.params.period).as_secs_f64();
+        let (read_after, read_by) = fb.read_window(now);
+        if let Some((last, last_after)) = self.last_position {
+            let elapsed = read_by.saturating_sub(last_after).max(self.params.period);
+            let dt = elapsed.as_secs_f64();
             for (axis, (now_pos, last_pos)) in fb.position.iter().zip(&last).enumerate() {
                 let step = (now_pos - last_pos).abs();
                 let max = self.params.encoder_jump_factor * self.params.axes[axis].max_speed * dt;
                 if cause.is_none() && exceeds(step, max) {
-                    cause = Some(FaultCause::EncoderJump { axis, step, max });
+                    cause = Some(FaultCause::EncoderJump {
+                        axis,
+                        step,
+                        max,
+                        elapsed,
+                    });
                 }
             }
         }
-        self.last_position = Some((fb.position, now));
+        self.last_position = Some((fb.position, read_after));
         cause
     }
 

@@ -219,7 +219,11 @@ fn limit_switch_cuts_that_axis_at_once_and_ramps_the_others() {
     for coupled in [0, 1, 3] {
         assert_eq!(volts[coupled], 0.0, "slider {coupled} brakes with slider 2");
     }
-    assert_eq!(&volts[4..], &[3.0; 4], "wheels and travel ramp under control");
+    assert_eq!(
+        &volts[4..],
+        &[3.0; 4],
+        "wheels and travel ramp under control"
+    );
     assert_eq!(cause.to_string(), "axis 3: + limit switch tripped");
     let minus = FaultCause::LimitSwitch {
         axis: 0,
@@ -320,11 +324,9 @@ fn encoder_jump_beyond_physical_speed_is_an_immediate_stop() {
         "{v:?}"
     );
     assert_eq!(v.action, Action::Off);
-    assert!(s
-        .fault()
-        .unwrap()
-        .to_string()
-        .starts_with("axis 8: encoder jumped 0.000700 in one cycle, more than the physical speed allows (0.000600)"));
+    assert!(s.fault().unwrap().to_string().starts_with(
+        "axis 8: encoder jumped 0.000700 in 1.0 ms, more than the physical speed allows (0.000600)"
+    ));
 }
 
 #[test]
@@ -479,6 +481,7 @@ fn every_fault_cause_has_a_code_and_reason() {
             axis: 0,
             step: 1.0,
             max: 0.5,
+            elapsed: MS,
         },
         FaultCause::AmplifierFault { axis: 0 },
         FaultCause::LinkMissedCycles {
@@ -600,4 +603,59 @@ fn an_axis_cut_by_its_own_fault_takes_its_coupled_axes_with_it() {
     assert_eq!(groups[0], AxisSet(0b0000_1111));
     assert_eq!(groups[5], AxisSet(0b0011_0000));
     assert_eq!(groups[7], AxisSet(0b1100_0000));
+}
+
+/// A reply that misses its cycle's deadline is received a cycle later, but
+/// its reading was taken when the request was answered: the step to the
+/// next reading is judged against the time from the earliest the late
+/// reading can have been taken to the latest the next one can (here
+/// 2.1 ms), not against one period. Before the fix the check used the
+/// receiving cycles' times (1 ms apart) and raised a false `encoder_jump`.
+#[test]
+fn encoder_jump_uses_the_real_time_between_readings() {
+    // Axis 8 (0.2 m/s, factor 3): 0.6 mm per ms at most.
+    let ms = |m: f64| Duration::from_secs_f64(m * 1e-3);
+    let reading = |x: f64, after: f64, by: f64| {
+        let mut fb = Feedback::default();
+        fb.position[7] = x;
+        fb.read_after = ms(after);
+        fb.read_by = ms(by);
+        fb
+    };
+    let out = |x: f64| {
+        let mut o = Outputs::default();
+        o.desired[7] = x;
+        o
+    };
+    let mut s = in_state(State::Running);
+    // Cycle 0 at 0 ms: read by 0.2 ms.
+    assert!(s
+        .check(&reading(0.0, 0.0, 0.2), &out(0.0), ms(0.0))
+        .raised
+        .is_none());
+    // Cycle 1 at 1 ms: its reply misses the deadline (stale, not judged).
+    let mut missed = reading(0.0, 0.0, 0.2);
+    missed.missed_cycles = 1;
+    assert!(s.check(&missed, &out(0.0), ms(1.0)).raised.is_none());
+    // Cycle 2 at 2 ms receives cycle 1's reply: read in 1.0..2.1 ms.
+    let v = s.check(&reading(0.0005, 1.0, 2.1), &out(0.0005), ms(2.0));
+    assert!(v.raised.is_none(), "{v:?}");
+    // Cycle 3 at 3 ms, a prompt reply: 1.0 mm since the late reading,
+    // which can be 2.1 ms older (≤ 1.26 mm allowed), though the cycles
+    // that received them are 1 ms apart (0.6 mm).
+    let v = s.check(&reading(0.0015, 3.0, 3.1), &out(0.0015), ms(3.0));
+    assert!(
+        v.raised.is_none(),
+        "a late reading judged against one period: {v:?}"
+    );
+    // A real jump is still caught: 1.0 mm in at most 1.1 ms.
+    let v = s.check(&reading(0.0025, 4.0, 4.1), &out(0.0025), ms(4.0));
+    match v.raised {
+        Some(FaultCause::EncoderJump {
+            axis: 7, elapsed, ..
+        }) => {
+            assert_eq!(elapsed, ms(1.1));
+        }
+        other => panic!("{other:?}"),
+    }
 }

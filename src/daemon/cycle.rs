@@ -190,6 +190,8 @@ pub struct GatewayCycle {
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
+    /// When the cyclic request in flight was sent (cycle clock).
+    request_sent: Duration,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
     pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
     /// Controllers built off the real-time thread, and the ring that takes
@@ -242,6 +244,7 @@ impl GatewayCycle {
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
+            request_sent: Duration::ZERO,
             pending_raw: None,
             swaps: swap.swaps,
             retired: swap.retired,
@@ -436,9 +439,17 @@ impl Cycle for GatewayCycle {
         let Some(link) = self.link.as_mut() else {
             return;
         };
-        let deadline = Instant::now() + self.exchange_deadline;
+        // A new request goes out now unless the last one is still in
+        // flight: its reading is taken no earlier than it was sent.
+        if link.missed() == 0 {
+            self.request_sent = ctx.now;
+        }
+        let began = Instant::now();
+        let deadline = began + self.exchange_deadline;
         match link.exchange(&self.outputs, deadline) {
             Ok(CycleOutcome::Fresh(raw)) => {
+                self.feedback.read_after = self.request_sent;
+                self.feedback.read_by = ctx.now + began.elapsed();
                 self.raw = raw;
                 let counts = self.unwrap.update(&raw.encoder);
                 for ((p, c), scale) in self
