@@ -152,11 +152,13 @@ fn check_call(call: &Call) {
 
 /// The id a reply to `line` must carry, found independently of `rpc::parse`:
 /// the request's `id` member when the line is a JSON object whose id is a
-/// string, a number or null, else null.
+/// string, a 64-bit integer or null, else null (another number cannot be
+/// echoed exactly).
 fn expected_id(line: &[u8]) -> Value {
     match serde_json::from_slice::<Value>(line) {
         Ok(Value::Object(o)) => match o.get("id") {
-            Some(id @ (Value::Null | Value::Number(_) | Value::String(_))) => id.clone(),
+            Some(id @ (Value::Null | Value::String(_))) => id.clone(),
+            Some(Value::Number(n)) if n.is_i64() || n.is_u64() => Value::Number(n.clone()),
             _ => Value::Null,
         },
         _ => Value::Null,

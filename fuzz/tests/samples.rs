@@ -139,3 +139,20 @@ fn operator_line_runs_the_servers_subscription_bookkeeping() {
         .expect("a reply")
         .contains("\"subscription\":5"));
 }
+
+/// Finding of `operator_line` (2026-12-13): a 72-digit numeric id was
+/// echoed as the float `1.777777777777778e+71`. Numeric ids must now be
+/// 64-bit integers; this one is refused with id null.
+#[test]
+fn operator_line_finding_a_long_numeric_id() {
+    let line = br#"{"js+nrpc":"2.0","id":177777777777777777777777777777777777777777777777777777777777777777777777}"#;
+    operator::request_lines(line);
+    operator::request_lines(
+        &[
+            &line[..],
+            b"\n",
+            br#"{"jsonrpc":"2.0","id":1e400,"method":"status"}"#,
+        ]
+        .concat(),
+    );
+}

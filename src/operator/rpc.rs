@@ -99,7 +99,17 @@ pub fn parse(line: &[u8]) -> Result<Request, Malformed> {
     };
     let id = match object.remove("id") {
         None => None,
-        Some(id @ (Value::Null | Value::Number(_) | Value::String(_))) => Some(id),
+        Some(id @ (Value::Null | Value::String(_))) => Some(id),
+        // Only integers are echoed exactly: another number (a fraction, an
+        // exponent, an integer beyond 64 bits) is parsed into a float and
+        // would come back as a different text than the client sent.
+        Some(Value::Number(n)) if n.is_i64() || n.is_u64() => Some(Value::Number(n)),
+        Some(Value::Number(n)) => {
+            return Err(invalid(
+                Value::Null,
+                &format!("invalid request: a numeric \"id\" must be an integer of at most 64 bits (it is echoed exactly), got {n}; use a string"),
+            ))
+        }
         Some(_) => {
             return Err(invalid(
                 Value::Null,
@@ -163,4 +173,36 @@ pub fn error(id: &Value, error: &RpcError) -> String {
 /// A notification line (no newline).
 pub fn notification(method: &str, params: Value) -> String {
     json!({ "jsonrpc": "2.0", "method": method, "params": params }).to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Found by the `operator_line` fuzz target: a 72-digit id was parsed
+    /// into a float and echoed as `1.777777777777778e+71`, an id the
+    /// client never sent. Numeric ids must be 64-bit integers.
+    #[test]
+    fn a_numeric_id_is_echoed_exactly_or_refused() {
+        for id in ["7", "-9223372036854775808", "18446744073709551615"] {
+            let line = format!(r#"{{"jsonrpc":"2.0","id":{id},"method":"status"}}"#);
+            let request = parse(line.as_bytes()).expect("an integer id is fine");
+            let reply = result(&request.id.expect("an id"), json!({}));
+            assert!(reply.contains(&format!(r#""id":{id}"#)), "{reply}");
+        }
+        let long = "1".to_string() + &"7".repeat(71);
+        for id in [long.as_str(), "1.5", "1e3", "18446744073709551616"] {
+            let line = format!(r#"{{"jsonrpc":"2.0","id":{id},"method":"status"}}"#);
+            let m = parse(line.as_bytes()).expect_err("refused");
+            assert_eq!(m.id, Value::Null);
+            assert_eq!(m.error.code, INVALID_REQUEST);
+            assert!(
+                m.error
+                    .message
+                    .contains("must be an integer of at most 64 bits"),
+                "{}",
+                m.error.message
+            );
+        }
+    }
 }
