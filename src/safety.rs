@@ -136,6 +136,14 @@ pub enum FaultCause {
         held: Duration,
         limit: Duration,
     },
+    /// A commanded voltage at or above the stall voltage for `held` while
+    /// the encoder did not move a count: a frozen encoder or a blocked axis.
+    EffortWithoutMotion {
+        axis: usize,
+        voltage: f64,
+        threshold: f64,
+        held: Duration,
+    },
     EmergencyStop,
 }
 
@@ -151,6 +159,7 @@ impl FaultCause {
             Self::LinkLost => "link_lost",
             Self::OverrunStreak { .. } => "overrun_streak",
             Self::VoltageClamp { .. } => "voltage_clamp",
+            Self::EffortWithoutMotion { .. } => "effort_without_motion",
             Self::EmergencyStop => "emergency_stop",
         }
     }
@@ -162,7 +171,8 @@ impl FaultCause {
             | Self::FollowingError { axis, .. }
             | Self::EncoderJump { axis, .. }
             | Self::AmplifierFault { axis }
-            | Self::VoltageClamp { axis, .. } => Some(axis),
+            | Self::VoltageClamp { axis, .. }
+            | Self::EffortWithoutMotion { axis, .. } => Some(axis),
             _ => None,
         }
     }
@@ -177,6 +187,7 @@ impl FaultCause {
             | Self::VoltageClamp { .. } => StopKind::Controlled,
             Self::FollowingError { .. }
             | Self::EncoderJump { .. }
+            | Self::EffortWithoutMotion { .. }
             | Self::LinkMissedCycles { .. }
             | Self::LinkLost
             | Self::EmergencyStop => StopKind::Immediate,
@@ -230,6 +241,17 @@ impl fmt::Display for FaultCause {
                 axis + 1,
                 held.as_millis(),
                 limit.as_millis()
+            ),
+            Self::EffortWithoutMotion {
+                axis,
+                voltage,
+                threshold,
+                held,
+            } => write!(
+                f,
+                "axis {}: {voltage:.1} V commanded for {} ms (at least {threshold} V throughout) without its encoder moving a count; encoder frozen or axis blocked",
+                axis + 1,
+                held.as_millis()
             ),
             Self::EmergencyStop => f.write_str("emergency stop requested by an operator"),
         }
@@ -428,6 +450,11 @@ pub struct AxisLimits {
     pub following_error_limit: f64,
     pub voltage_clamp: f64,
     pub clamp_time_limit: Duration,
+    /// One encoder count, in axis units.
+    pub count: f64,
+    /// Effort without motion: |voltage| at or above this (V) for the
+    /// stall time with the encoder still is a fault.
+    pub stall_voltage: f64,
 }
 
 /// Everything the state machine needs from the configuration.
@@ -442,6 +469,9 @@ pub struct SafetyParams {
     /// For each axis, the axes mechanically coupled to it (itself
     /// included): an axis cut by its own fault takes these with it.
     pub coupled: [AxisSet; AXES],
+    /// Effort without motion: an axis's stall voltage held this long with
+    /// the encoder still is a fault.
+    pub stall_time: Duration,
 }
 
 impl SafetyParams {
@@ -452,6 +482,8 @@ impl SafetyParams {
             following_error_limit: 0.0,
             voltage_clamp: 0.0,
             clamp_time_limit: Duration::ZERO,
+            count: 0.0,
+            stall_voltage: 0.0,
         }; AXES];
         for (limits, axis) in axes.iter_mut().zip(&config.axes) {
             *limits = AxisLimits {
@@ -459,6 +491,8 @@ impl SafetyParams {
                 following_error_limit: axis.following_error_limit,
                 voltage_clamp: axis.voltage_clamp,
                 clamp_time_limit: Duration::from_millis(axis.clamp_time_limit_ms),
+                count: 1.0 / axis.counts_per_unit.abs(),
+                stall_voltage: config.safety.stall_voltage.of(axis.kind),
             };
         }
         Self {
@@ -469,6 +503,7 @@ impl SafetyParams {
             missed_cycle_limit: config.umac.missed_cycle_limit,
             encoder_jump_factor: config.safety.encoder_jump_factor,
             coupled: Self::couplings(&std::array::from_fn(|k| config.axes[k].kind)),
+            stall_time: Duration::from_millis(config.safety.stall_time_ms),
         }
     }
 
@@ -509,6 +544,9 @@ pub struct Safety {
     /// Axes cut at once (their own fault) while the others ramp.
     zero_axes: AxisSet,
     clamp_since: [Option<Duration>; AXES],
+    /// Per axis, since when the effort has been at or above the stall
+    /// voltage without the encoder moving, and the position then.
+    effort_since: [Option<(Duration, f64)>; AXES],
     last_position: Option<([f64; AXES], Duration)>,
     limit_plus: AxisSet,
     limit_minus: AxisSet,
@@ -528,6 +566,7 @@ impl Safety {
             stop: None,
             zero_axes: AxisSet::EMPTY,
             clamp_since: [None; AXES],
+            effort_since: [None; AXES],
             last_position: None,
             limit_plus: AxisSet::EMPTY,
             limit_minus: AxisSet::EMPTY,
@@ -635,6 +674,7 @@ impl Safety {
             (Idle, Event::Enable) => {
                 self.enable_allowed()?;
                 self.clamp_since = [None; AXES];
+                self.effort_since = [None; AXES];
                 Enabled
             }
             (Enabled | Running | Stopping, Event::Enable) => self.state,
@@ -699,7 +739,8 @@ impl Safety {
                 let switches = self.check_switches(feedback);
                 let following = self.check_following(feedback, outputs);
                 let clamp = self.check_clamp(outputs, now);
-                for cause in [switches, following, clamp].into_iter().flatten() {
+                let stall = self.check_effort_without_motion(feedback, outputs, now);
+                for cause in [switches, following, clamp, stall].into_iter().flatten() {
                     self.latch_or_escalate(cause, now);
                 }
             }
@@ -870,6 +911,46 @@ impl Safety {
                     axis,
                     held,
                     limit: limits.clamp_time_limit,
+                });
+            }
+        }
+        cause
+    }
+
+    /// Effort without motion: an axis commanded at or above the stall
+    /// voltage for the stall time while its encoder did not move a count.
+    /// Holding and the normal moves need less (a frozen encoder makes the
+    /// controller push ever harder on an axis that in truth runs away).
+    /// Axes already cut are not judged.
+    fn check_effort_without_motion(
+        &mut self,
+        fb: &Feedback,
+        out: &Outputs,
+        now: Duration,
+    ) -> Option<FaultCause> {
+        let mut cause = None;
+        for axis in 0..AXES {
+            let voltage = out.voltage[axis];
+            let threshold = self.params.axes[axis].stall_voltage;
+            if self.zero_axes.contains(axis) || below(voltage.abs(), threshold) {
+                self.effort_since[axis] = None;
+                continue;
+            }
+            let position = fb.position[axis];
+            let (since, from) = *self.effort_since[axis].get_or_insert((now, position));
+            let half_count = 0.5 * self.params.axes[axis].count;
+            if !below((position - from).abs(), half_count) {
+                // It moved: watch afresh from here.
+                self.effort_since[axis] = Some((now, position));
+                continue;
+            }
+            let held = now.saturating_sub(since);
+            if cause.is_none() && held >= self.params.stall_time {
+                cause = Some(FaultCause::EffortWithoutMotion {
+                    axis,
+                    voltage,
+                    threshold,
+                    held,
                 });
             }
         }

@@ -204,3 +204,28 @@ fn check_config_subcommand_exit_codes() {
         "{err}"
     );
 }
+
+/// `[safety]` effort-without-motion settings: each kind's stall voltage in
+/// (0, that kind's voltage_clamp], the stall time at least two periods and
+/// at most a second; unknown kinds rejected; the shipped values load.
+#[test]
+fn stall_voltage_and_time_are_validated() {
+    let shipped = Config::load(&shipped()).unwrap();
+    assert_eq!(shipped.safety.stall_time_ms, 20);
+    assert_eq!(shipped.safety.stall_voltage.travel, 1.5);
+    let text = shipped_text();
+    let e = error_of(&text.replace("travel = 1.5 ", "travel = 0.0 "));
+    assert!(
+        e.contains("key `safety.stall_voltage.travel`: must be a number of volts in (0, 10]"),
+        "{e}"
+    );
+    let e = error_of(&text.replace("slider = 3.0 ", "slider = 12.0 "));
+    assert!(e.contains("key `safety.stall_voltage.slider`"), "{e}");
+    let e = error_of(&text.replace("stall_time_ms = 20 ", "stall_time_ms = 1 "));
+    assert!(
+        e.contains("key `safety.stall_time_ms`: must be in 2..=1000 ms"),
+        "{e}"
+    );
+    let e = error_of(&text.replace("wheel = 2.0 ", "wheel = 2.0\nhoist = 1.0 "));
+    assert!(e.contains("hoist"), "{e}");
+}

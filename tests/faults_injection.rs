@@ -22,6 +22,10 @@ const LINK: &[&str] = &["link_lost", "link_missed_cycles"];
 const IMMEDIATE: Duration = Duration::from_millis(250);
 /// A controlled stop ramps for `safety.stop_ramp_ms` (500 ms) first.
 const CONTROLLED: Duration = Duration::from_millis(900);
+/// A frozen encoder: the effort must rise to `safety.stall_voltage` and
+/// stay there `safety.stall_time_ms` (20 ms) without a count; then an
+/// immediate stop.
+const FROZEN: Duration = Duration::from_millis(600);
 
 #[test]
 fn connection_closed() {
@@ -33,6 +37,7 @@ fn connection_closed() {
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -46,6 +51,7 @@ fn replies_delayed_past_the_deadline() {
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -59,6 +65,7 @@ fn replies_dropped() {
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -72,6 +79,7 @@ fn reply_bytes_corrupted() {
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -85,6 +93,7 @@ fn error_replies() {
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -93,11 +102,14 @@ fn frozen_encoder() {
     run(&Scenario {
         name: "encoder of axis 7 frozen",
         inject: "SIM FAULT ENCODER 7 ON",
-        causes: &["following_error", "voltage_clamp"],
+        causes: &["effort_without_motion"],
         axis: Some(7),
-        safe_within: Duration::from_millis(3000),
-        axis_within: Duration::from_millis(3000),
+        safe_within: FROZEN,
+        axis_within: FROZEN,
         release_jumps: true,
+        // Before the effort-without-motion check: following_error after
+        // 836–847 ms and ≈ 261 mm.
+        moved_within: Some(0.030),
     });
 }
 
@@ -111,6 +123,7 @@ fn tripped_limit_switch() {
         safe_within: CONTROLLED,
         axis_within: Duration::from_millis(50),
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -124,6 +137,7 @@ fn amplifier_fault() {
         safe_within: CONTROLLED,
         axis_within: Duration::from_millis(50),
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -141,6 +155,7 @@ fn amplifier_fault_on_a_wheel() {
         safe_within: CONTROLLED,
         axis_within: Duration::from_millis(50),
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -205,6 +220,7 @@ fn daemon_killed_with_sigkill() {
         safe_within: Duration::from_millis(150),
         axis_within: Duration::from_millis(150),
         release_jumps: false,
+        moved_within: None,
     };
     fault_run::print_row(
         &scenario,

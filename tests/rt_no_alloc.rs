@@ -93,6 +93,8 @@ fn fake_cycle() -> FakeCycle {
             following_error_limit: 0.01,
             voltage_clamp: 10.0,
             clamp_time_limit: Duration::from_millis(500),
+            count: 1e-6,
+            stall_voltage: 4.0,
         }; AXES],
         period: Duration::from_micros(200),
         stop_ramp: Duration::from_millis(50),
@@ -100,6 +102,7 @@ fn fake_cycle() -> FakeCycle {
         missed_cycle_limit: 3,
         encoder_jump_factor: 3.0,
         coupled: SafetyParams::couplings(&hcm_gateway::config::AxisKind::LAYOUT),
+        stall_time: Duration::from_millis(20),
     };
     FakeCycle {
         safety: Safety::new(params),

@@ -18,6 +18,8 @@ fn params() -> SafetyParams {
             following_error_limit: 0.005,
             voltage_clamp: 10.0,
             clamp_time_limit: Duration::from_millis(50),
+            count: 1e-6,
+            stall_voltage: 4.0,
         }; AXES],
         period: MS,
         stop_ramp: Duration::from_millis(100),
@@ -25,6 +27,7 @@ fn params() -> SafetyParams {
         missed_cycle_limit: 3,
         encoder_jump_factor: 3.0,
         coupled: SafetyParams::couplings(&AxisKind::LAYOUT),
+        stall_time: Duration::from_millis(20),
     }
 }
 
@@ -417,7 +420,12 @@ fn voltage_held_at_its_clamp_too_long() {
         t += MS;
         // Leaving the clamp once restarts the timer.
         out.voltage[3] = if cycle == 20 { -9.0 } else { -10.0 };
-        let v = s.check(&Feedback::default(), &out, t);
+        // The axis moves (a count every 10 ms): a clamped output on an
+        // axis that does not move at all is effort without motion first.
+        let mut fb = Feedback::default();
+        fb.position[3] = -f64::from(cycle / 10) * 1e-6;
+        out.desired[3] = fb.position[3];
+        let v = s.check(&fb, &out, t);
         if v.raised.is_some() {
             raised = v.raised.map(|c| (c, cycle));
             break;
@@ -497,6 +505,12 @@ fn every_fault_cause_has_a_code_and_reason() {
             axis: 0,
             held: MS,
             limit: MS,
+        },
+        FaultCause::EffortWithoutMotion {
+            axis: 6,
+            voltage: 9.5,
+            threshold: 4.0,
+            held: Duration::from_millis(20),
         },
         FaultCause::EmergencyStop,
     ];
@@ -658,4 +672,78 @@ fn encoder_jump_uses_the_real_time_between_readings() {
         }
         other => panic!("{other:?}"),
     }
+}
+
+/// A frozen encoder: the controller pushes ever harder (here 6 V) while the
+/// reading stands still; after `stall_time` (20 ms) of at least
+/// `stall_voltage` (4 V) without a count's motion it is an immediate stop
+/// naming the axis. Before the check existed only the following error
+/// caught it, after the axis had run ≈ 261 mm.
+#[test]
+fn effort_without_motion_catches_a_frozen_encoder() {
+    let mut s = in_state(State::Running);
+    let mut t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let fb = Feedback::default();
+    let mut out = Outputs::default();
+    out.voltage[6] = 6.0;
+    let started = t + MS;
+    let raised = loop {
+        t += MS;
+        let v = s.check(&fb, &out, t);
+        if let Some(cause) = v.raised {
+            assert_eq!(v.action, Action::Off, "immediate stop");
+            break (cause, t - started);
+        }
+        assert!(t < Duration::from_millis(100), "never raised");
+    };
+    assert_eq!(raised.1, Duration::from_millis(20));
+    let cause = raised.0;
+    assert_eq!(cause.code(), "effort_without_motion");
+    assert_eq!(cause.axis(), Some(6));
+    assert_eq!(cause.stop_kind(), StopKind::Immediate);
+    assert_eq!(
+        cause.to_string(),
+        "axis 7: 6.0 V commanded for 20 ms (at least 4 V throughout) without its encoder moving a count; encoder frozen or axis blocked"
+    );
+}
+
+/// No false trip: high effort while the encoder moves (a count or more
+/// within the stall time), effort below the stall voltage while standing
+/// still (holding against gravity), and effort that dips below it.
+#[test]
+fn effort_with_motion_or_below_the_stall_voltage_is_no_fault() {
+    let mut s = in_state(State::Running);
+    let mut t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let mut fb = Feedback::default();
+    let mut out = Outputs::default();
+    for k in 0..400u32 {
+        t += MS;
+        // Axis 1 at 9 V moving one count every 10 ms (0.1 mm/s).
+        out.voltage[0] = 9.0;
+        fb.position[0] = f64::from(k / 10) * 1e-6;
+        out.desired[0] = fb.position[0];
+        // Axis 2 holding at 3.9 V, the encoder still.
+        out.voltage[1] = 3.9;
+        // Axis 3 at 8 V for 19 ms of every 20, the encoder still.
+        out.voltage[2] = if k % 20 == 19 { 0.0 } else { 8.0 };
+        let v = s.check(&fb, &out, t);
+        assert!(v.raised.is_none(), "cycle {k}: {v:?}");
+    }
+    // Cut axes are not judged: an amplifier fault's axis keeps its
+    // controller's effort while braked during the others' ramp.
+    let mut s = in_state(State::Running);
+    let mut t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let mut fb = Feedback::default();
+    fb.amp_fault.insert(6);
+    let mut out = Outputs::default();
+    out.voltage[6] = 9.0;
+    t += MS;
+    let v = s.check(&fb, &out, t);
+    assert_eq!(v.raised, Some(FaultCause::AmplifierFault { axis: 6 }));
+    for _ in 0..100 {
+        t += MS;
+        let v = s.check(&fb, &out, t);
+        assert!(!matches!(v.action, Action::Off) || t > Duration::from_millis(100));
+    }
+    assert_eq!(s.fault(), Some(FaultCause::AmplifierFault { axis: 6 }));
 }

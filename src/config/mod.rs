@@ -230,8 +230,47 @@ pub struct SafetyConfig {
     pub stop_ramp_ms: u64,
     /// Consecutive overrun cycles that make a fault.
     pub overrun_streak_limit: u32,
-    /// An encoder step larger than this × max_speed × period is a fault.
+    /// An encoder step larger than this × max_speed × the time between the
+    /// readings is a fault.
     pub encoder_jump_factor: f64,
+    /// Effort without motion: a commanded |voltage| at or above the axis
+    /// kind's stall voltage …
+    pub stall_voltage: StallVoltage,
+    /// … for this long while the encoder does not move a count is a fault
+    /// (a frozen encoder or a blocked axis).
+    pub stall_time_ms: u64,
+}
+
+/// `[safety.stall_voltage]`: per axis kind, the commanded |voltage| (V)
+/// above what holding and moving need (the sliders hold the body's weight,
+/// the wheels the payload's eccentric torque, the carriages only friction).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StallVoltage {
+    pub slider: f64,
+    pub wheel: f64,
+    pub travel: f64,
+}
+
+impl Default for StallVoltage {
+    fn default() -> Self {
+        Self {
+            slider: 3.0,
+            wheel: 2.0,
+            travel: 1.5,
+        }
+    }
+}
+
+impl StallVoltage {
+    /// The stall voltage of an axis of `kind`.
+    pub fn of(&self, kind: AxisKind) -> f64 {
+        match kind {
+            AxisKind::Slider => self.slider,
+            AxisKind::Wheel => self.wheel,
+            AxisKind::Travel => self.travel,
+        }
+    }
 }
 
 impl Default for SafetyConfig {
@@ -240,6 +279,8 @@ impl Default for SafetyConfig {
             stop_ramp_ms: 500,
             overrun_streak_limit: 5,
             encoder_jump_factor: 3.0,
+            stall_voltage: StallVoltage::default(),
+            stall_time_ms: 20,
         }
     }
 }

@@ -284,6 +284,36 @@ fn safety(c: &Config, v: &mut Violations) {
             ),
         );
     }
+    for kind in [AxisKind::Slider, AxisKind::Wheel, AxisKind::Travel] {
+        let volts = s.stall_voltage.of(kind);
+        let clamp = c
+            .axes
+            .iter()
+            .filter(|a| a.kind == kind)
+            .map(|a| a.voltage_clamp)
+            .fold(MAX_VOLTS, f64::min);
+        if !(volts.is_finite() && volts > 0.0 && volts <= clamp) {
+            v.push(
+                format!("safety.stall_voltage.{}", kind.name()),
+                format!(
+                    "must be a number of volts in (0, {clamp}] (above what holding and moving need, at most the {} axes' voltage_clamp), got {volts}",
+                    kind.name()
+                ),
+            );
+        }
+    }
+    let period_ms = c.period().as_secs_f64() * 1e3;
+    let shortest = (2.0 * period_ms).ceil() as u64;
+    if !(s.stall_time_ms >= shortest.max(1) && s.stall_time_ms <= 1000) {
+        v.push(
+            "safety.stall_time_ms",
+            format!(
+                "must be in {}..=1000 ms (at least two control periods of {period_ms} ms), got {}",
+                shortest.max(1),
+                s.stall_time_ms
+            ),
+        );
+    }
 }
 
 fn operator(c: &Config, v: &mut Violations) {

@@ -36,6 +36,9 @@ pub struct Scenario {
     pub axis_within: Duration,
     /// Releasing the fault makes the encoder jump (a frozen encoder).
     pub release_jumps: bool,
+    /// Bound on how far the faulted axis truly moves from the injection to
+    /// the fault being reported (m or rad).
+    pub moved_within: Option<f64>,
 }
 
 /// What one run measured.
@@ -216,6 +219,16 @@ pub fn run(scenario: &Scenario) -> Outcome {
         );
         a
     });
+
+    if let (Some(bound), Some(moved)) = (scenario.moved_within, moved) {
+        assert!(
+            moved <= bound,
+            "{}: the faulted axis truly moved {:.1} mm before the fault, bound {:.1} mm",
+            scenario.name,
+            moved * 1e3,
+            bound * 1e3
+        );
+    }
 
     // Recovery without a restart: clear the fault at its source, reset,
     // enable again.
