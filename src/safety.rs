@@ -6,7 +6,7 @@
 use std::fmt;
 use std::time::Duration;
 
-use crate::config::{Config, AXES};
+use crate::config::{AxisKind, Config, AXES};
 
 /// The machine's state, as operators see it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -71,6 +71,16 @@ impl AxisSet {
             self.0 |= 1 << axis;
         }
     }
+    /// The set of one axis.
+    pub fn only(axis: usize) -> AxisSet {
+        let mut s = AxisSet::EMPTY;
+        s.insert(axis);
+        s
+    }
+    /// Every axis of either set.
+    pub fn union(self, other: AxisSet) -> AxisSet {
+        AxisSet(self.0 | other.0)
+    }
     pub fn is_empty(self) -> bool {
         self.0 == 0
     }
@@ -104,6 +114,8 @@ pub enum FaultCause {
         axis: usize,
         step: f64,
         max: f64,
+        /// The most time that can have passed between the two readings.
+        elapsed: Duration,
     },
     AmplifierFault {
         axis: usize,
@@ -124,6 +136,14 @@ pub enum FaultCause {
         held: Duration,
         limit: Duration,
     },
+    /// A commanded voltage at or above the stall voltage for `held` while
+    /// the encoder did not move a count: a frozen encoder or a blocked axis.
+    EffortWithoutMotion {
+        axis: usize,
+        voltage: f64,
+        threshold: f64,
+        held: Duration,
+    },
     EmergencyStop,
 }
 
@@ -139,6 +159,7 @@ impl FaultCause {
             Self::LinkLost => "link_lost",
             Self::OverrunStreak { .. } => "overrun_streak",
             Self::VoltageClamp { .. } => "voltage_clamp",
+            Self::EffortWithoutMotion { .. } => "effort_without_motion",
             Self::EmergencyStop => "emergency_stop",
         }
     }
@@ -150,7 +171,8 @@ impl FaultCause {
             | Self::FollowingError { axis, .. }
             | Self::EncoderJump { axis, .. }
             | Self::AmplifierFault { axis }
-            | Self::VoltageClamp { axis, .. } => Some(axis),
+            | Self::VoltageClamp { axis, .. }
+            | Self::EffortWithoutMotion { axis, .. } => Some(axis),
             _ => None,
         }
     }
@@ -165,6 +187,7 @@ impl FaultCause {
             | Self::VoltageClamp { .. } => StopKind::Controlled,
             Self::FollowingError { .. }
             | Self::EncoderJump { .. }
+            | Self::EffortWithoutMotion { .. }
             | Self::LinkMissedCycles { .. }
             | Self::LinkLost
             | Self::EmergencyStop => StopKind::Immediate,
@@ -189,10 +212,16 @@ impl fmt::Display for FaultCause {
                 "axis {}: following error {error:.6} exceeds its limit {limit}",
                 axis + 1
             ),
-            Self::EncoderJump { axis, step, max } => write!(
+            Self::EncoderJump {
+                axis,
+                step,
+                max,
+                elapsed,
+            } => write!(
                 f,
-                "axis {}: encoder jumped {step:.6} in one cycle, more than the physical speed allows ({max:.6}); encoder or cabling suspect",
-                axis + 1
+                "axis {}: encoder jumped {step:.6} in {:.1} ms, more than the physical speed allows ({max:.6}); encoder or cabling suspect",
+                axis + 1,
+                elapsed.as_secs_f64() * 1e3
             ),
             Self::AmplifierFault { axis } => {
                 write!(f, "axis {}: amplifier reports a fault", axis + 1)
@@ -212,6 +241,17 @@ impl fmt::Display for FaultCause {
                 axis + 1,
                 held.as_millis(),
                 limit.as_millis()
+            ),
+            Self::EffortWithoutMotion {
+                axis,
+                voltage,
+                threshold,
+                held,
+            } => write!(
+                f,
+                "axis {}: {voltage:.1} V commanded for {} ms (at least {threshold} V throughout) without its encoder moving a count; encoder frozen or axis blocked",
+                axis + 1,
+                held.as_millis()
             ),
             Self::EmergencyStop => f.write_str("emergency stop requested by an operator"),
         }
@@ -265,6 +305,9 @@ pub enum Refusal {
     NotEnabled,
     /// A trajectory is running or stopping.
     InMotion,
+    /// The amplifiers are on (Enabled, holding position): the request needs
+    /// them off.
+    AmplifiersOn,
     /// The machine is in Fault; `reset` first.
     Faulted(FaultCause),
     /// A limit switch is active on this axis.
@@ -296,6 +339,9 @@ impl fmt::Display for Refusal {
             Self::InMotion => {
                 f.write_str("a trajectory is running or stopping; send `stop` (or `estop`) first")
             }
+            Self::AmplifiersOn => f.write_str(
+                "the amplifiers are enabled (holding position); send `disable` first",
+            ),
             Self::Faulted(cause) => write!(f, "latched fault ({cause}); send `reset` first"),
             Self::LimitActive { axis, side } => write!(
                 f,
@@ -346,6 +392,24 @@ pub struct Feedback {
     pub missed_cycles: u32,
     /// Consecutive cycles that overran their period.
     pub overrun_streak: u32,
+    /// When the reading can have been taken, on the `check` clock: not
+    /// before `read_after` (its request was sent) and not after `read_by`
+    /// (its reply was in). A reply that came a cycle late was read up to a
+    /// cycle earlier than the cycle that receives it. Both zero: taken at
+    /// the cycle's time.
+    pub read_after: Duration,
+    pub read_by: Duration,
+}
+
+impl Feedback {
+    /// The window in which the reading was taken, `(after, by)`.
+    fn read_window(&self, now: Duration) -> (Duration, Duration) {
+        if self.read_by.is_zero() {
+            (now, now)
+        } else {
+            (self.read_after.min(self.read_by), self.read_by)
+        }
+    }
 }
 
 /// What the controller wants to output this cycle.
@@ -404,6 +468,11 @@ pub struct AxisLimits {
     pub following_error_limit: f64,
     pub voltage_clamp: f64,
     pub clamp_time_limit: Duration,
+    /// One encoder count, in axis units.
+    pub count: f64,
+    /// Effort without motion: |voltage| at or above this (V) for the
+    /// stall time with the encoder still is a fault.
+    pub stall_voltage: f64,
 }
 
 /// Everything the state machine needs from the configuration.
@@ -415,6 +484,12 @@ pub struct SafetyParams {
     pub overrun_streak_limit: u32,
     pub missed_cycle_limit: u32,
     pub encoder_jump_factor: f64,
+    /// For each axis, the axes mechanically coupled to it (itself
+    /// included): an axis cut by its own fault takes these with it.
+    pub coupled: [AxisSet; AXES],
+    /// Effort without motion: an axis's stall voltage held this long with
+    /// the encoder still is a fault.
+    pub stall_time: Duration,
 }
 
 impl SafetyParams {
@@ -425,13 +500,17 @@ impl SafetyParams {
             following_error_limit: 0.0,
             voltage_clamp: 0.0,
             clamp_time_limit: Duration::ZERO,
+            count: 0.0,
+            stall_voltage: 0.0,
         }; AXES];
-        for (limits, axis) in axes.iter_mut().zip(&config.axes) {
+        for (i, (limits, axis)) in axes.iter_mut().zip(&config.axes).enumerate() {
             *limits = AxisLimits {
                 max_speed: axis.max_speed,
                 following_error_limit: axis.following_error_limit,
                 voltage_clamp: axis.voltage_clamp,
                 clamp_time_limit: Duration::from_millis(axis.clamp_time_limit_ms),
+                count: 1.0 / config.counts_per_unit(i).abs(),
+                stall_voltage: config.safety.stall_voltage.of(axis.kind),
             };
         }
         Self {
@@ -441,7 +520,27 @@ impl SafetyParams {
             overrun_streak_limit: config.safety.overrun_streak_limit,
             missed_cycle_limit: config.umac.missed_cycle_limit,
             encoder_jump_factor: config.safety.encoder_jump_factor,
+            coupled: Self::couplings(&std::array::from_fn(|k| config.axes[k].kind)),
+            stall_time: Duration::from_millis(config.safety.stall_time_ms),
         }
+    }
+
+    /// The axes of one kind are joined by the tie rod: the four sliders
+    /// by its bending (left against right platform), the two turnover
+    /// wheels by its torsion, the two travel carriages by the line they
+    /// carry. Braking one of them while its partners keep driving winds
+    /// the rod up (e.g. 7 mrad of torsion, ≈ 220 N·m, on the wheels), and the
+    /// stored energy snaps the axes when the brakes release at `enable`.
+    pub fn couplings(kinds: &[AxisKind; AXES]) -> [AxisSet; AXES] {
+        std::array::from_fn(|axis| {
+            let mut set = AxisSet::EMPTY;
+            for (other, kind) in kinds.iter().enumerate() {
+                if *kind == kinds[axis] {
+                    set.insert(other);
+                }
+            }
+            set
+        })
     }
 }
 
@@ -463,6 +562,9 @@ pub struct Safety {
     /// Axes cut at once (their own fault) while the others ramp.
     zero_axes: AxisSet,
     clamp_since: [Option<Duration>; AXES],
+    /// Per axis, since when the effort has been at or above the stall
+    /// voltage without the encoder moving, and the position then.
+    effort_since: [Option<(Duration, f64)>; AXES],
     last_position: Option<([f64; AXES], Duration)>,
     limit_plus: AxisSet,
     limit_minus: AxisSet,
@@ -482,6 +584,7 @@ impl Safety {
             stop: None,
             zero_axes: AxisSet::EMPTY,
             clamp_since: [None; AXES],
+            effort_since: [None; AXES],
             last_position: None,
             limit_plus: AxisSet::EMPTY,
             limit_minus: AxisSet::EMPTY,
@@ -520,7 +623,8 @@ impl Safety {
                 }
                 _ => Ok(()),
             },
-            State::Enabled | State::Running | State::Stopping => Err(Refusal::InMotion),
+            State::Enabled => Err(Refusal::AmplifiersOn),
+            State::Running | State::Stopping => Err(Refusal::InMotion),
         }
     }
 
@@ -538,7 +642,8 @@ impl Safety {
             State::Idle => Ok(()),
             State::Disconnected => Err(Refusal::NotConnected),
             State::Fault => Err(Refusal::Faulted(self.fault.unwrap_or(FaultCause::LinkLost))),
-            State::Enabled | State::Running | State::Stopping => Err(Refusal::InMotion),
+            State::Enabled => Err(Refusal::AmplifiersOn),
+            State::Running | State::Stopping => Err(Refusal::InMotion),
         }
     }
 
@@ -587,6 +692,7 @@ impl Safety {
             (Idle, Event::Enable) => {
                 self.enable_allowed()?;
                 self.clamp_since = [None; AXES];
+                self.effort_since = [None; AXES];
                 Enabled
             }
             (Enabled | Running | Stopping, Event::Enable) => self.state,
@@ -651,7 +757,8 @@ impl Safety {
                 let switches = self.check_switches(feedback);
                 let following = self.check_following(feedback, outputs);
                 let clamp = self.check_clamp(outputs, now);
-                for cause in [switches, following, clamp].into_iter().flatten() {
+                let stall = self.check_effort_without_motion(feedback, outputs, now);
+                for cause in [switches, following, clamp, stall].into_iter().flatten() {
                     self.latch_or_escalate(cause, now);
                 }
             }
@@ -742,19 +849,31 @@ impl Safety {
         Ok(())
     }
 
+    /// Judges each axis's step since the last reading against the most
+    /// time that can have passed between the two: from the earliest the
+    /// last reading can have been taken to the latest this one can
+    /// (missed cycles, skipped periods and a late reply included), at
+    /// least one period.
     fn check_encoders(&mut self, fb: &Feedback, now: Duration) -> Option<FaultCause> {
         let mut cause = None;
-        if let Some((last, at)) = self.last_position {
-            let dt = now.saturating_sub(at).max(self.params.period).as_secs_f64();
+        let (read_after, read_by) = fb.read_window(now);
+        if let Some((last, last_after)) = self.last_position {
+            let elapsed = read_by.saturating_sub(last_after).max(self.params.period);
+            let dt = elapsed.as_secs_f64();
             for (axis, (now_pos, last_pos)) in fb.position.iter().zip(&last).enumerate() {
                 let step = (now_pos - last_pos).abs();
                 let max = self.params.encoder_jump_factor * self.params.axes[axis].max_speed * dt;
                 if cause.is_none() && exceeds(step, max) {
-                    cause = Some(FaultCause::EncoderJump { axis, step, max });
+                    cause = Some(FaultCause::EncoderJump {
+                        axis,
+                        step,
+                        max,
+                        elapsed,
+                    });
                 }
             }
         }
-        self.last_position = Some((fb.position, now));
+        self.last_position = Some((fb.position, read_after));
         cause
     }
 
@@ -769,11 +888,11 @@ impl Safety {
                 None
             };
             if let Some(side) = side {
-                self.zero_axes.insert(axis);
+                self.cut_with_coupled(axis);
                 cause = cause.or(Some(FaultCause::LimitSwitch { axis, side }));
             }
             if fb.amp_fault.contains(axis) {
-                self.zero_axes.insert(axis);
+                self.cut_with_coupled(axis);
                 cause = cause.or(Some(FaultCause::AmplifierFault { axis }));
             }
         }
@@ -816,6 +935,46 @@ impl Safety {
         cause
     }
 
+    /// Effort without motion: an axis commanded at or above the stall
+    /// voltage for the stall time while its encoder did not move a count.
+    /// Holding and the normal moves need less (a frozen encoder makes the
+    /// controller push ever harder on an axis that in truth runs away).
+    /// Axes already cut are not judged.
+    fn check_effort_without_motion(
+        &mut self,
+        fb: &Feedback,
+        out: &Outputs,
+        now: Duration,
+    ) -> Option<FaultCause> {
+        let mut cause = None;
+        for axis in 0..AXES {
+            let voltage = out.voltage[axis];
+            let threshold = self.params.axes[axis].stall_voltage;
+            if self.zero_axes.contains(axis) || below(voltage.abs(), threshold) {
+                self.effort_since[axis] = None;
+                continue;
+            }
+            let position = fb.position[axis];
+            let (since, from) = *self.effort_since[axis].get_or_insert((now, position));
+            let half_count = 0.5 * self.params.axes[axis].count;
+            if !below((position - from).abs(), half_count) {
+                // It moved: watch afresh from here.
+                self.effort_since[axis] = Some((now, position));
+                continue;
+            }
+            let held = now.saturating_sub(since);
+            if cause.is_none() && held >= self.params.stall_time {
+                cause = Some(FaultCause::EffortWithoutMotion {
+                    axis,
+                    voltage,
+                    threshold,
+                    held,
+                });
+            }
+        }
+        cause
+    }
+
     /// Enters Fault with `cause`, starting the stop it calls for.
     fn latch(&mut self, cause: FaultCause, now: Duration) {
         if self.state == State::Fault {
@@ -834,9 +993,19 @@ impl Safety {
                 cause,
                 FaultCause::LimitSwitch { .. } | FaultCause::AmplifierFault { .. }
             ) {
-                self.zero_axes.insert(axis);
+                self.cut_with_coupled(axis);
             }
         }
+    }
+
+    /// Zeroes `axis` at once, and the axes coupled to it: they must brake
+    /// together, not keep driving against a braked partner.
+    fn cut_with_coupled(&mut self, axis: usize) {
+        let coupled = self.params.coupled.get(axis).copied();
+        self.zero_axes = self
+            .zero_axes
+            .union(AxisSet::only(axis))
+            .union(coupled.unwrap_or(AxisSet::EMPTY));
     }
 
     /// Latches a first fault, or makes a stop in progress immediate when a

@@ -24,6 +24,10 @@ const LINK: &[&str] = &["link_lost", "link_missed_cycles"];
 const IMMEDIATE: Duration = Duration::from_millis(250);
 /// A controlled stop ramps for `safety.stop_ramp_ms` (500 ms) first.
 const CONTROLLED: Duration = Duration::from_millis(900);
+/// A frozen encoder: the effort must rise to `safety.stall_voltage` and
+/// stay there `safety.stall_time_ms` (20 ms) without a count; then an
+/// immediate stop.
+const FROZEN: Duration = Duration::from_millis(600);
 
 const CLOSED: Scenario = Scenario {
     name: "connection closed",
@@ -33,6 +37,7 @@ const CLOSED: Scenario = Scenario {
     safe_within: IMMEDIATE,
     axis_within: IMMEDIATE,
     release_jumps: false,
+    moved_within: None,
 };
 
 const DELAYED: Scenario = Scenario {
@@ -43,6 +48,7 @@ const DELAYED: Scenario = Scenario {
     safe_within: IMMEDIATE,
     axis_within: IMMEDIATE,
     release_jumps: false,
+    moved_within: None,
 };
 
 const DROPPED: Scenario = Scenario {
@@ -53,6 +59,7 @@ const DROPPED: Scenario = Scenario {
     safe_within: IMMEDIATE,
     axis_within: IMMEDIATE,
     release_jumps: false,
+    moved_within: None,
 };
 
 #[test]
@@ -114,6 +121,7 @@ fn reply_bytes_corrupted() {
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -127,6 +135,7 @@ fn error_replies() {
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -135,11 +144,14 @@ fn frozen_encoder() {
     run(&Scenario {
         name: "encoder of axis 7 frozen",
         inject: "SIM FAULT ENCODER 7 ON",
-        causes: &["following_error", "voltage_clamp"],
+        causes: &["effort_without_motion"],
         axis: Some(7),
-        safe_within: Duration::from_millis(3000),
-        axis_within: Duration::from_millis(3000),
+        safe_within: FROZEN,
+        axis_within: FROZEN,
         release_jumps: true,
+        // Before the effort-without-motion check: following_error after
+        // 836–847 ms and ≈ 261 mm.
+        moved_within: Some(0.030),
     });
 }
 
@@ -153,6 +165,7 @@ fn tripped_limit_switch() {
         safe_within: CONTROLLED,
         axis_within: Duration::from_millis(50),
         release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -166,6 +179,25 @@ fn amplifier_fault() {
         safe_within: CONTROLLED,
         axis_within: Duration::from_millis(50),
         release_jumps: false,
+        moved_within: None,
+    });
+}
+
+/// An amplifier fault on wheel φ2: φ1 (joined to it by the tie rod's
+/// torsion) must brake with it, or the rod winds up during the others'
+/// controlled ramp and snaps φ1 past its max speed at the next `enable`
+/// (an `encoder_jump` at once; this test failed so before the fix).
+#[test]
+fn amplifier_fault_on_a_wheel() {
+    run(&Scenario {
+        name: "amplifier fault on axis 6 (wheel phi2)",
+        inject: "SIM FAULT AMP 6 ON",
+        causes: &["amplifier_fault"],
+        axis: Some(6),
+        safe_within: CONTROLLED,
+        axis_within: Duration::from_millis(50),
+        release_jumps: false,
+        moved_within: None,
     });
 }
 
@@ -230,6 +262,7 @@ fn daemon_killed_with_sigkill() {
         safe_within: Duration::from_millis(150),
         axis_within: Duration::from_millis(150),
         release_jumps: false,
+        moved_within: None,
     };
     fault_run::print_row(
         &scenario,

@@ -227,6 +227,8 @@ pub struct GatewayCycle {
     link_losses: u64,
     /// Feedback has been read on the present link.
     fed_since_link_up: bool,
+    /// When the cyclic request in flight was sent (cycle clock).
+    request_sent: Duration,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
     pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
     /// Controllers built off the real-time thread, and the ring that takes
@@ -297,6 +299,7 @@ impl GatewayCycle {
             verdict: None,
             link_losses: 0,
             fed_since_link_up: false,
+            request_sent: Duration::ZERO,
             pending_raw: None,
             swaps: swap.swaps,
             retired: swap.retired,
@@ -555,10 +558,18 @@ impl Cycle for GatewayCycle {
         let Some(link) = self.link.as_mut() else {
             return;
         };
-        let deadline = Instant::now() + self.exchange_deadline;
+        // A new request goes out now unless the last one is still in
+        // flight: its reading is taken no earlier than it was sent.
+        if link.missed() == 0 {
+            self.request_sent = ctx.now;
+        }
+        let began = Instant::now();
+        let deadline = began + self.exchange_deadline;
         match link.exchange(&self.outputs, deadline) {
             Ok(CycleOutcome::Fresh(raw)) => {
                 self.fresh = true;
+                self.feedback.read_after = self.request_sent;
+                self.feedback.read_by = ctx.now + began.elapsed();
                 self.raw = raw;
                 let counts = self.unwrap.update(&raw.encoder);
                 for ((p, c), scale) in self
