@@ -1,7 +1,8 @@
 //! Soak run: `hcm-gateway run` (a child process) against sim-umac (in this
 //! process, real time) at 1 kHz for N minutes while operator clients
 //! subscribe to telemetry and send commands throughout (status, stats,
-//! gains.get, enable / run / stop / disable cycles over the dip and back).
+//! gains.get, enable / run / stop / disable cycles over the dip and back,
+//! `approach` to the dip's start after a fault left the machine elsewhere).
 //! Samples the daemon's RSS, threads and open descriptors; counts overruns,
 //! skipped periods, missed exchanges (the longest streak seen by `status`
 //! polls), link losses and faults; checks every telemetry subscription's
@@ -293,7 +294,7 @@ async fn commander(socket: PathBuf, tally: Shared, stop: Arc<AtomicBool>) {
             command(&mut c, &tally, "reset", json!({})).await;
             bump(&tally, "reset after a fault");
             // A fault mid-trajectory leaves the machine where it stopped:
-            // from there only enable/hold/disable cycles are possible.
+            // the next cycle approaches the dip's start again.
             at_start = false;
             continue;
         }
@@ -334,8 +335,24 @@ async fn commander(socket: PathBuf, tally: Shared, stop: Arc<AtomicBool>) {
                 at_start = false;
             }
         } else {
+            // Away from the dip's start (a fault stopped it mid-way): hold
+            // a moment, then `approach` the start so the dip cycles resume.
             tokio::time::sleep(Duration::from_secs(2)).await;
             bump(&tally, "enable + hold");
+            if command(&mut c, &tally, "approach", json!({ "trajectory": "dip" }))
+                .await
+                .is_some()
+            {
+                let s = wait_state(&mut c, Duration::from_secs(60), |s| {
+                    s["state"] == "fault"
+                        || (s["state"] == "enabled" && s["approaching"] != true)
+                })
+                .await;
+                if s["state"] == "enabled" {
+                    bump(&tally, "approach");
+                    at_start = true;
+                }
+            }
         }
         let s = c.ok("status", json!({})).await;
         if s["state"] == "enabled" {
