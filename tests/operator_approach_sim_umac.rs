@@ -49,11 +49,16 @@ async fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
     config.umac.reconnect_backoff_initial_ms = 10;
     config.rt.mlockall = false;
     // The simulator shares this 2-core machine (and its compile jobs) with
-    // the loop: as in `demo`, the reply may take 90 % of the period, and a
-    // few late replies in a row are not the point of this test.
-    config.umac.exchange_deadline_us = 900;
-    config.umac.missed_cycle_limit = 10;
+    // the loop: 500 Hz, the reply may take 90 % of the period, and late
+    // replies in a row (up to 50 ms) are not the point of this test.
+    config.rt.rate_hz = 500;
+    config.umac.exchange_deadline_us = 1800;
+    config.umac.missed_cycle_limit = 25;
     config.safety.overrun_streak_limit = 50;
+    // sim-umac's realtime plant catches up in bursts when its thread is
+    // starved (the whole workspace's tests run beside it), which reads as an
+    // encoder jump at motion speed; that check has its own tests.
+    config.safety.encoder_jump_factor = 20.0;
     config.operator.socket_path = dir.path().join("gw.sock");
     // Twice the shipped approach speed, to keep the test short.
     for a in &mut config.axes {
