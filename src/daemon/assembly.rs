@@ -1,6 +1,9 @@
 //! Wires a running gateway together: the link supervisor, the real-time
 //! loop thread running the gateway cycle, the operator core, and the pump
-//! that turns the loop's telemetry samples into subscriber frames.
+//! that turns the loop's telemetry samples into subscriber frames; on request
+//! the recorder of every cycle. With
+//! `rt.timing = "lockstep"` the loop runs on a `LockstepPacer` (no sleeps,
+//! each exchange steps sim-umac's servo clock by one control period).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -10,20 +13,34 @@ use tokio::sync::watch;
 
 use super::core::{ControllerFactory, LoopCore};
 use super::cycle::{ControllerSwap, GatewayCycle, LoopController, LoopState, Sample, Trajectory};
-use crate::config::Config;
-use crate::link::LinkSupervisor;
+use super::record::Recorder;
+use crate::config::{Config, Timing};
+use crate::link::{LinkSupervisor, Pacing};
 use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
-use crate::rt::{LoopConfig, LoopRunner, LoopShared, LoopThread, MonotonicPacer, RtSettings};
+use crate::rt::{
+    LockstepClock, LockstepPacer, LoopConfig, LoopEnds, LoopRunner, LoopShared, LoopThread,
+    MonotonicPacer, Pacer, RtSettings,
+};
 
 /// A running gateway (without its operator socket, which the caller binds).
 pub struct Gateway {
     pub core: CoreHandle,
     pub telemetry: watch::Receiver<TelemetryFrame>,
     pub shared: Arc<LoopShared>,
+    /// Every cycle's record, when asked for (`GatewayOptions::record_capacity`).
+    pub recorder: Option<Recorder>,
     loop_thread: Option<LoopThread<GatewayCycle>>,
     supervisor: Option<LinkSupervisor>,
     pump_stop: Arc<AtomicBool>,
     pump: Option<std::thread::JoinHandle<()>>,
+}
+
+/// What a gateway is started with beyond its configuration.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GatewayOptions {
+    /// Record every cycle (`Gateway::recorder`) through a ring of this many
+    /// records (the recorder drains it every 0.5 ms).
+    pub record_capacity: Option<usize>,
 }
 
 /// Converts a loop sample into what subscribers receive.
@@ -38,6 +55,22 @@ pub fn frame_of(sample: &Sample) -> TelemetryFrame {
     }
 }
 
+/// Builds the loop runner on `pacer` and starts its thread.
+fn spawn_loop<P: Pacer + 'static>(
+    config: &Config,
+    cycle: GatewayCycle,
+    pacer: P,
+    settings: RtSettings,
+) -> std::io::Result<(LoopThread<GatewayCycle>, LoopEnds<GatewayCycle>)> {
+    let (runner, ends) = LoopRunner::new(
+        LoopConfig::new(config.period()),
+        cycle,
+        pacer,
+        LoopState::default(),
+    );
+    Ok((runner.spawn("hcm-rt", settings)?, ends))
+}
+
 impl Gateway {
     /// Starts the supervisor, the loop thread (with the configured core,
     /// priority and memory locking) and the operator core. `trajectories`
@@ -49,18 +82,23 @@ impl Gateway {
         trajectories: Vec<Box<dyn Trajectory>>,
         factory: ControllerFactory,
     ) -> std::io::Result<Self> {
-        let unsupported = |what: &str| {
-            Err(std::io::Error::new(
-                std::io::ErrorKind::Unsupported,
-                format!("{what} is not supported by this build yet"),
-            ))
-        };
-        if config.umac.cyclic_mode == crate::config::CyclicMode::Dpram {
-            return unsupported("umac.cyclic_mode = \"dpram\" (use \"ascii\")");
-        }
-        if config.rt.timing == crate::config::Timing::Lockstep {
-            return unsupported("rt.timing = \"lockstep\" in the daemon (use \"realtime\")");
-        }
+        Self::start_with(
+            config,
+            controller,
+            trajectories,
+            factory,
+            GatewayOptions::default(),
+        )
+    }
+
+    /// [`Gateway::start`] with `options`.
+    pub fn start_with(
+        config: &Config,
+        controller: Box<dyn LoopController>,
+        trajectories: Vec<Box<dyn Trajectory>>,
+        factory: ControllerFactory,
+        options: GatewayOptions,
+    ) -> std::io::Result<Self> {
         if trajectories.len() != config.trajectories.len() {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidInput,
@@ -71,7 +109,14 @@ impl Gateway {
                 ),
             ));
         }
-        let (supervisor, port) = LinkSupervisor::spawn(config.umac.clone(), config.axes.clone())?;
+        let pacing = match config.rt.timing {
+            Timing::Realtime => Pacing::Realtime,
+            Timing::Lockstep => Pacing::Lockstep {
+                period: config.period(),
+            },
+        };
+        let (supervisor, port) =
+            LinkSupervisor::spawn_paced(config.umac.clone(), config.axes.clone(), pacing)?;
         let (ack_tx, ack_rx) = rtrb::RingBuffer::new(64);
         let (swap_tx, swap_rx) = rtrb::RingBuffer::new(1);
         let (retired_tx, retired_rx) = rtrb::RingBuffer::new(2);
@@ -79,19 +124,30 @@ impl Gateway {
             swaps: swap_rx,
             retired: retired_tx,
         };
-        let cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx, swap);
-        let (runner, ends) = LoopRunner::new(
-            LoopConfig::new(config.period()),
-            cycle,
-            MonotonicPacer::new(),
-            LoopState::default(),
-        );
-        let settings = RtSettings {
+        let mut cycle = GatewayCycle::new(config, port, controller, trajectories, ack_tx, swap);
+        let recorder = match options.record_capacity {
+            Some(capacity) => {
+                let (recorder, sink) = Recorder::new(capacity)?;
+                cycle.set_recorder(sink);
+                Some(recorder)
+            }
+            None => None,
+        };
+        let mut settings = RtSettings {
             core: config.rt.core,
             priority: Some(config.rt.priority),
             mlockall: config.rt.mlockall,
         };
-        let loop_thread = runner.spawn("hcm-rt", settings)?;
+        let (loop_thread, ends) = match config.rt.timing {
+            Timing::Realtime => spawn_loop(config, cycle, MonotonicPacer::new(), settings)?,
+            Timing::Lockstep => {
+                // Not real time: the loop blocks on sim-umac's replies and
+                // must not starve it of a CPU.
+                settings.priority = None;
+                let pacer = LockstepPacer::new(LockstepClock::new());
+                spawn_loop(config, cycle, pacer, settings)?
+            }
+        };
         let shared = ends.shared.clone();
         let mut core = LoopCore::new(config, ends.commands, ack_rx, ends.snapshot);
         core.set_controller_factory(factory, swap_tx, retired_rx);
@@ -119,6 +175,7 @@ impl Gateway {
             core,
             telemetry: rx,
             shared,
+            recorder,
             loop_thread: Some(loop_thread),
             supervisor: Some(supervisor),
             pump_stop,

@@ -8,9 +8,10 @@
 use std::time::{Duration, Instant};
 
 use super::approach::{Approach, ApproachLimits};
-use crate::config::{Config, AXES};
+use super::record::{Estimates, LoopRecord, RecordSink};
+use crate::config::{Config, Timing, AXES};
 use crate::link::{
-    dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback, RawProgress,
+    dac_from_volts, CycleOutcome, LinkCycle, LinkOutputs, LinkPort, RawFeedback, RawProgress,
     RawReply,
 };
 use crate::rt::{Cycle, CycleContext};
@@ -80,6 +81,10 @@ pub trait LoopController: Send {
     fn applied(&mut self, voltage: &[f64; AXES]);
     /// Forget all history before a new start.
     fn reset(&mut self);
+    /// The observer's estimates after the last step (none without an observer).
+    fn estimates(&self) -> Option<Estimates> {
+        None
+    }
 }
 
 /// Longest raw command line passed to the UMAC.
@@ -194,7 +199,7 @@ impl EncoderUnwrap {
 /// The gateway cycle.
 pub struct GatewayCycle {
     port: LinkPort,
-    link: Option<Box<AsciiCycle>>,
+    link: Option<Box<LinkCycle>>,
     safety: Safety,
     controller: Box<dyn LoopController>,
     trajectories: Vec<Box<dyn Trajectory>>,
@@ -220,12 +225,17 @@ pub struct GatewayCycle {
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
+    /// Feedback has been read on the present link.
+    fed_since_link_up: bool,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
     pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
     /// Controllers built off the real-time thread, and the ring that takes
     /// the replaced ones back to be dropped there.
     swaps: rtrb::Consumer<Box<dyn LoopController>>,
     retired: rtrb::Producer<Box<dyn LoopController>>,
+    /// Every cycle's record, when recording (`set_recorder`).
+    recorder: Option<RecordSink>,
+    fresh: bool,
 }
 
 /// The rings through which a running loop's controller is replaced.
@@ -253,7 +263,13 @@ impl GatewayCycle {
             controller,
             trajectories,
             counts_per_unit,
-            exchange_deadline: Duration::from_micros(config.umac.exchange_deadline_us),
+            // In lockstep the simulated clock waits for the reply, so a slow
+            // (loaded) machine must not make missed cycles: the reply may
+            // take up to the connect timeout, and only then is the link lost.
+            exchange_deadline: match config.rt.timing {
+                Timing::Realtime => Duration::from_micros(config.umac.exchange_deadline_us),
+                Timing::Lockstep => Duration::from_millis(config.umac.connect_timeout_ms),
+            },
             missed_limit: config.umac.missed_cycle_limit,
             sample_every: (rate / config.operator.telemetry_max_hz).round().max(1.0) as u64,
             acks,
@@ -280,10 +296,18 @@ impl GatewayCycle {
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
+            fed_since_link_up: false,
             pending_raw: None,
             swaps: swap.swaps,
             retired: swap.retired,
+            recorder: None,
+            fresh: false,
         }
+    }
+
+    /// Records every cycle from now on into `sink`.
+    pub fn set_recorder(&mut self, sink: RecordSink) {
+        self.recorder = Some(sink);
     }
 
     fn swap_controller(&mut self, gains_only: bool) -> Result<State, Refusal> {
@@ -362,6 +386,7 @@ impl GatewayCycle {
             self.port.give_back(link);
         }
         self.link_losses += 1;
+        self.fed_since_link_up = false;
         self.outputs = LinkOutputs::default();
         let _ = self.safety.handle(Event::LinkDown, now);
         self.unwrap.reset();
@@ -510,9 +535,11 @@ impl Cycle for GatewayCycle {
     }
 
     fn exchange(&mut self, ctx: &CycleContext) {
+        self.fresh = false;
         if self.link.is_none() {
             if let Some(link) = self.port.take() {
                 self.link = Some(link);
+                self.fed_since_link_up = false;
                 self.unwrap.reset();
                 let _ = self.safety.handle(Event::LinkUp, ctx.now);
             } else {
@@ -531,6 +558,7 @@ impl Cycle for GatewayCycle {
         let deadline = Instant::now() + self.exchange_deadline;
         match link.exchange(&self.outputs, deadline) {
             Ok(CycleOutcome::Fresh(raw)) => {
+                self.fresh = true;
                 self.raw = raw;
                 let counts = self.unwrap.update(&raw.encoder);
                 for ((p, c), scale) in self
@@ -548,6 +576,7 @@ impl Cycle for GatewayCycle {
                 self.feedback.limit_minus = raw.limit_minus();
                 self.feedback.amp_fault = raw.amp_fault();
                 self.feedback.missed_cycles = 0;
+                self.fed_since_link_up = true;
             }
             Ok(CycleOutcome::Missed { consecutive }) => {
                 self.feedback.missed_cycles = consecutive;
@@ -633,6 +662,13 @@ impl Cycle for GatewayCycle {
             self.outputs.amp_enable[axis] =
                 verdict.amplifiers_on() && !verdict.zero_axes.contains(axis);
         }
+        // Outputs on their way now where the mode allows (dpram's SETMEM);
+        // a raw command's cycle sends none.
+        if self.pending_raw.is_none() {
+            if let Some(Err(_)) = self.link.as_mut().map(|l| l.post(&self.outputs)) {
+                self.lose_link(ctx.now);
+            }
+        }
     }
 
     fn snapshot(&self, _ctx: &CycleContext, out: &mut LoopState) {
@@ -650,7 +686,40 @@ impl Cycle for GatewayCycle {
         };
     }
 
+    /// Nothing moves and nothing is asked: waiting for a link, or linked
+    /// and read with the outputs off or holding, no raw command pending.
+    /// (A lockstep loop then lets no simulated time pass.)
+    fn quiescent(&self) -> bool {
+        if self.link.is_none() {
+            return !self.port.has_link();
+        }
+        if self.pending_raw.is_some() || !self.fed_since_link_up {
+            return false;
+        }
+        match self.safety.state() {
+            State::Idle => true,
+            State::Enabled => self.running.is_none(),
+            State::Fault => matches!(self.verdict.map(|v| v.action), Some(Action::Off)),
+            State::Disconnected | State::Running | State::Stopping => false,
+        }
+    }
+
     fn sample(&mut self, ctx: &CycleContext) -> Option<Sample> {
+        if let Some(sink) = self.recorder.as_mut() {
+            sink.push(LoopRecord {
+                cycle: ctx.cycle,
+                time: ctx.now,
+                state: self.safety.state(),
+                fresh: self.fresh,
+                trajectory: self.running,
+                trajectory_time: self.trajectory_time,
+                position: self.measured.position,
+                adc: self.measured.adc,
+                desired: self.reference.position,
+                voltage: self.voltage,
+                estimates: self.controller.estimates(),
+            });
+        }
         (ctx.cycle % self.sample_every == 0).then_some(Sample {
             cycle: ctx.cycle,
             time: ctx.now,
