@@ -80,6 +80,10 @@ pub struct RunOptions {
     pub delta_initial: f64,
     /// The switching function of the sliding laws (the paper's `sgn` by default).
     pub switching: Switching,
+    /// Every law's gains and the options of a daemon configuration's
+    /// `[controller]` (`law` still picks the law); when given, the three
+    /// fields above are not used.
+    pub controller: Option<ControllerSettings>,
 }
 
 impl RunOptions {
@@ -94,6 +98,7 @@ impl RunOptions {
             resistive_term: ResistiveTerm::default(),
             delta_initial: 0.0,
             switching: Switching::Sign,
+            controller: None,
         }
     }
 }
@@ -102,6 +107,12 @@ impl RunOptions {
     /// The paper's gains for the law with these options, as the daemon's
     /// `[controller]` section would hold them.
     pub fn controller_settings(&self) -> ControllerSettings {
+        if let Some(settings) = self.controller {
+            return ControllerSettings {
+                kind: self.law,
+                ..settings
+            };
+        }
         let mut settings = ControllerSettings {
             kind: self.law,
             resistive_term: self.resistive_term,
@@ -200,6 +211,9 @@ pub enum SimulateError {
     /// The model's configuration could not be loaded.
     #[error(transparent)]
     Config(#[from] hcm_model::ConfigError),
+    /// The daemon configuration given for its `[controller]` is invalid.
+    #[error(transparent)]
+    GatewayConfig(#[from] crate::config::ConfigError),
     /// The requested simulated time is not a positive number of periods.
     #[error("duration {0} s: must be a positive number of seconds, at least one control period")]
     Duration(f64),

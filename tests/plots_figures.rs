@@ -303,6 +303,7 @@ fn simulate_out_writes_the_figures_beside_the_csv() {
         resistive_term: ResistiveArg::Damped,
         delta_initial: 0.0,
         boundary_layer: None,
+        gateway_config: None,
     };
     execute(&args).unwrap();
     for name in ["case2-absmc.csv", "case2-absmc-ndo.csv"] {

@@ -17,6 +17,7 @@ fn args(case: CaseArg) -> SimulateArgs {
         resistive_term: ResistiveArg::Damped,
         delta_initial: 0.0,
         boundary_layer: None,
+        gateway_config: None,
     }
 }
 
@@ -151,4 +152,78 @@ fn the_documented_controller_configuration_parses() {
     let config: ControllerConfig<6> = toml::from_str(&doc[start..end]).unwrap();
     config.validate().unwrap();
     assert_eq!(config.gains, paper_hcm(Law::AbsmcNdo));
+}
+
+/// `--gateway-config` simulates a daemon configuration's [controller] (the
+/// same `ControllerSettings` that `run` builds its controllers from).
+#[test]
+fn a_daemon_configurations_controller_section_is_simulated() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shipped = root.join("config/hcm-gateway.toml");
+    let run = |gateway_config: Option<std::path::PathBuf>| {
+        execute(&SimulateArgs {
+            controller: Some(LawArg::Absmc),
+            json: true,
+            gateway_config,
+            ..args(CaseArg::Two)
+        })
+        .map(|text| serde_json::from_str::<serde_json::Value>(&text).unwrap())
+    };
+    // The shipped [controller] is the paper's: the same run to the bit.
+    let paper = run(None).unwrap();
+    assert_eq!(run(Some(shipped.clone())).unwrap()["rmse"], paper["rmse"]);
+
+    // A boundary layer and δ̂(0) in the file: the same run as the flags.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(&shipped).unwrap().replace(
+        "dip = \"trajectory-dip.toml\"",
+        &format!(
+            "dip = \"{}\"",
+            root.join("config/trajectory-dip.toml").display()
+        ),
+    );
+    let tuned = text.replacen(
+        "h = [5.0, 5.0, 5.0, 5.0, 3.0, 3.0]\ndelta_initial = 0.0\nswitching = { kind = \"sign\" }",
+        "h = [5.0, 5.0, 5.0, 5.0, 3.0, 3.0]\ndelta_initial = 15.0\nswitching = { kind = \"saturation\", width = 0.05 }",
+        1,
+    );
+    assert_ne!(tuned, text);
+    let file = dir.path().join("gw.toml");
+    std::fs::write(&file, &tuned).unwrap();
+    let value = run(Some(file.clone())).unwrap();
+    assert_eq!(value["controller"], "absmc");
+    assert_ne!(value["rmse"], paper["rmse"]);
+    let flags = execute(&SimulateArgs {
+        controller: Some(LawArg::Absmc),
+        json: true,
+        delta_initial: 15.0,
+        boundary_layer: Some(0.05),
+        ..args(CaseArg::Two)
+    })
+    .unwrap();
+    let flags: serde_json::Value = serde_json::from_str(&flags).unwrap();
+    assert_eq!(value["rmse"], flags["rmse"]);
+    assert_eq!(value["chattering"], flags["chattering"]);
+
+    // An invalid file is refused with its key.
+    std::fs::write(&file, tuned.replace("width = 0.05", "width = 0.0")).unwrap();
+    let e = run(Some(file)).unwrap_err().to_string();
+    assert!(e.contains("key `controller.absmc.switching.width`"), "{e}");
+
+    // The flags it replaces cannot be given with it.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+        .args([
+            "simulate",
+            "--case",
+            "2",
+            "--delta-initial",
+            "15",
+            "--gateway-config",
+        ])
+        .arg(&shipped)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cannot be used with"), "{err}");
 }

@@ -287,8 +287,7 @@ async fn run_over_the_wire(
         ..SessionOptions::default()
     };
     let session = DemoSession::start(&options)?;
-    let counts_per_unit: [f64; AXES] =
-        std::array::from_fn(|a| session.config.counts_per_unit(a));
+    let counts_per_unit: [f64; AXES] = std::array::from_fn(|a| session.config.counts_per_unit(a));
     let result = drive(&session, case, hcm).await;
     let timing = session.timing().await;
     session.shutdown().await;

@@ -78,6 +78,15 @@ pub struct SimulateArgs {
     /// Replace sgn(s) by the boundary layer sat(s/WIDTH), WIDTH in A.
     #[arg(long, value_name = "AMPS")]
     pub boundary_layer: Option<f64>,
+    /// Take every law's gains and the control options from this daemon
+    /// configuration's [controller] (and the machine from its [model],
+    /// unless --config is given), as `hcm-gateway run` would.
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with_all = ["resistive_term", "delta_initial", "boundary_layer"]
+    )]
+    pub gateway_config: Option<PathBuf>,
 }
 
 /// The voltage law's resistive term.
@@ -103,9 +112,14 @@ fn display_name(law: Law) -> &'static str {
 
 /// Runs the command; returns what to print.
 pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
-    let config = match &args.config {
-        Some(path) => HcmConfig::from_file(path)?,
-        None => HcmConfig::shipped(),
+    let gateway = match &args.gateway_config {
+        Some(path) => Some(crate::config::Config::load(path)?),
+        None => None,
+    };
+    let config = match (&args.config, &gateway) {
+        (Some(path), _) => HcmConfig::from_file(path)?,
+        (None, Some(gateway)) => gateway.mechanism().clone(),
+        (None, None) => HcmConfig::shipped(),
     };
     let trajectory = match &args.trajectory {
         Some(path) => Trajectory::from_file(path, &config)?,
@@ -139,6 +153,7 @@ pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
                 Some(width) => Switching::Saturation { width },
                 None => Switching::Sign,
             },
+            controller: gateway.as_ref().map(|g| g.controller),
             ..RunOptions::new(case, law)
         };
         let result = simulate::run(&config, &trajectory, &options)?;

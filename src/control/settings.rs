@@ -18,7 +18,7 @@ pub const JOINTS: usize = 6;
 
 /// The `[controller]` section. Unknown keys are rejected; every key has the
 /// default of today's (the paper's) behaviour.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSettings {
     /// The law on axes 1–6 (the travel axes 7, 8 run the same law).

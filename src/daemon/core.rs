@@ -52,7 +52,7 @@ impl LoopCore {
             acks,
             snapshot,
             trajectories: config.trajectory_names().map(String::from).collect(),
-            controller: config.controller.clone(),
+            controller: config.controller,
             next_id: 1,
             swapper: None,
         }
@@ -201,7 +201,7 @@ impl Core for LoopCore {
                     State::Disconnected | State::Idle => {}
                     _ => return Err(self.refused(Refusal::InMotion)),
                 }
-                let mut next = self.controller.clone();
+                let mut next = self.controller;
                 next.kind = controller;
                 self.apply(next, false)?;
                 Ok(json!({ "controller": controller.name() }))
@@ -216,7 +216,7 @@ impl Core for LoopCore {
                 if matches!(self.state(), State::Running | State::Stopping) {
                     return Err(self.refused(Refusal::InMotion));
                 }
-                let mut next = self.controller.clone();
+                let mut next = self.controller;
                 next.set_gains(*gains);
                 if gains.law() == self.controller.kind {
                     self.apply(next, true)?;

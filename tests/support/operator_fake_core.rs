@@ -37,7 +37,7 @@ impl FakeCore {
             .unwrap();
         Self {
             safety,
-            controller: config.controller.clone(),
+            controller: config.controller,
             trajectories: config.trajectory_names().map(String::from).collect(),
             trajectory: None,
             start: Instant::now(),
