@@ -460,3 +460,23 @@ fn approach_limits_default_and_are_checked() {
         "{e}"
     );
 }
+
+/// The configured travel lies between the mechanism's limit switches.
+#[test]
+fn travel_beyond_the_limit_switches_is_refused() {
+    let text = shipped_text()
+        .replacen("position_min = -0.1", "position_min = -0.15", 1)
+        .replacen("position_max = 3.45", "position_max = 3.5", 1);
+    let e = error_of(&text);
+    assert!(
+        e.contains("key `axes[0].position_min`: -0.15 is beyond the − limit switch at -0.1 (the shipped config/hcm.toml: limits.lower[0])"),
+        "{e}"
+    );
+    assert!(
+        e.contains("key `axes[4].position_max`: 3.5 is beyond the + limit switch at 3.45"),
+        "{e}"
+    );
+    // Inside them is fine.
+    let inside = shipped_text().replacen("position_max = 0.2", "position_max = 0.15", 1);
+    Config::parse(&inside, Path::new("t.toml")).unwrap();
+}

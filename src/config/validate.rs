@@ -220,6 +220,7 @@ fn axes(c: &Config, v: &mut Violations) {
         if let Some(counts) = a.counts_per_unit {
             counts_per_unit(c, i, counts, v);
         }
+        travel_within_switches(c, i, v);
         if !(a.position_min.is_finite() && a.position_max.is_finite())
             || a.position_min >= a.position_max
         {
@@ -308,10 +309,7 @@ fn counts_per_unit(c: &Config, axis: usize, counts: f64, v: &mut Violations) {
             _ => "travel",
         };
         let m = c.mechanism().axis_motor(axis);
-        let file = match &c.model.mechanism {
-            Some(f) => f.display().to_string(),
-            None => "the shipped config/hcm.toml".into(),
-        };
+        let file = mechanism_name(c);
         v.push(
             key,
             format!(
@@ -319,6 +317,42 @@ fn counts_per_unit(c: &Config, axis: usize, counts: f64, v: &mut Violations) {
                 m.encoder_counts_per_rev, m.n
             ),
         );
+    }
+}
+
+/// The configured travel must lie between the mechanism's limit switches
+/// (beyond them the machine cannot go; `approach` would aim there).
+fn travel_within_switches(c: &Config, axis: usize, v: &mut Violations) {
+    let (Some(a), false) = (c.axes.get(axis), c.mechanism_missing()) else {
+        return;
+    };
+    let limits = &c.mechanism().limits;
+    let (lower, upper) = (limits.lower[axis], limits.upper[axis]);
+    let file = mechanism_name(c);
+    if a.position_min < lower {
+        v.push(
+            format!("axes[{axis}].position_min"),
+            format!(
+                "{} is beyond the − limit switch at {lower} ({file}: limits.lower[{axis}])",
+                a.position_min
+            ),
+        );
+    }
+    if a.position_max > upper {
+        v.push(
+            format!("axes[{axis}].position_max"),
+            format!(
+                "{} is beyond the + limit switch at {upper} ({file}: limits.upper[{axis}])",
+                a.position_max
+            ),
+        );
+    }
+}
+
+fn mechanism_name(c: &Config) -> String {
+    match &c.model.mechanism {
+        Some(f) => f.display().to_string(),
+        None => "the shipped config/hcm.toml".into(),
     }
 }
 
