@@ -179,7 +179,14 @@ async fn drive(mode: CyclicMode) {
     assert_eq!(code, -32000, "raw commands only while idle");
     let (code, msg) = c.err("run", json!({ "trajectory": "far" })).await;
     assert_eq!(code, -32000);
-    assert!(msg.contains("starts 0.5"), "{msg}");
+    // 0.5 m away, give or take the few counts the PD leaves while holding.
+    let distance: f64 = msg
+        .split("starts ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|d| d.parse().ok())
+        .unwrap_or_else(|| panic!("no distance in {msg}"));
+    assert!((distance - 0.5).abs() < 1e-4, "{msg}");
     assert!(msg.contains("axis 7"), "{msg}");
     assert_eq!(
         c.ok("run", json!({ "trajectory": "move" })).await["state"],
