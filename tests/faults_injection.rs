@@ -18,10 +18,16 @@ use std::time::Duration;
 use fault_run::{run, Scenario};
 
 const LINK: &[&str] = &["link_lost", "link_missed_cycles"];
-/// A link fault stops at once; the bound leaves room for a loaded machine.
-const IMMEDIATE: Duration = Duration::from_millis(250);
-/// A controlled stop ramps for `safety.stop_ramp_ms` (500 ms) first.
-const CONTROLLED: Duration = Duration::from_millis(900);
+/// A link fault stops at once: the UMAC's outputs are zero by the
+/// reconnection's take-over or the heartbeat watchdog (44 ms), whichever
+/// comes first; measured ≤ 47 ms, the bound leaves room for a loaded machine.
+const IMMEDIATE: Duration = Duration::from_millis(150);
+/// A controlled stop ramps for `safety.stop_ramp_ms` (500 ms), then the
+/// amplifiers go off; measured ≤ 507 ms.
+const CONTROLLED: Duration = Duration::from_millis(700);
+/// The axis with its own fault (and its coupled axes) is zero in the cycle
+/// the flag is seen: 2 ms cycles, measured ≤ 4.4 ms.
+const OWN_AXIS: Duration = Duration::from_millis(25);
 /// A frozen encoder: the effort must rise to `safety.stall_voltage` and
 /// stay there `safety.stall_time_ms` (20 ms) without a count; then an
 /// immediate stop.
@@ -32,12 +38,15 @@ fn connection_closed() {
     run(&Scenario {
         name: "connection closed",
         inject: "SIM FAULT CLOSE",
-        causes: LINK,
+        // The socket closes: the exchange fails at once.
+        causes: &["link_lost"],
         axis: None,
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
@@ -52,6 +61,8 @@ fn replies_delayed_past_the_deadline() {
         axis_within: IMMEDIATE,
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
@@ -66,6 +77,8 @@ fn replies_dropped() {
         axis_within: IMMEDIATE,
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
@@ -80,6 +93,8 @@ fn reply_bytes_corrupted() {
         axis_within: IMMEDIATE,
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
@@ -88,12 +103,15 @@ fn error_replies() {
     run(&Scenario {
         name: "ERR003 reply",
         inject: "SIM FAULT ERR 3 1",
-        causes: LINK,
+        // ERR003 to the cyclic exchange drops the link.
+        causes: &["link_lost"],
         axis: None,
         safe_within: IMMEDIATE,
         axis_within: IMMEDIATE,
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
@@ -110,6 +128,8 @@ fn frozen_encoder() {
         // Before the effort-without-motion check: following_error after
         // 836–847 ms and ≈ 261 mm.
         moved_within: Some(0.030),
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
@@ -121,9 +141,11 @@ fn tripped_limit_switch() {
         causes: &["limit_switch"],
         axis: Some(3),
         safe_within: CONTROLLED,
-        axis_within: Duration::from_millis(50),
+        axis_within: OWN_AXIS,
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
@@ -135,16 +157,22 @@ fn amplifier_fault() {
         causes: &["amplifier_fault"],
         axis: Some(1),
         safe_within: CONTROLLED,
-        axis_within: Duration::from_millis(50),
+        axis_within: OWN_AXIS,
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     });
 }
 
 /// An amplifier fault on wheel φ2: φ1 (joined to it by the tie rod's
 /// torsion) must brake with it, or the rod winds up during the others'
-/// controlled ramp and snaps φ1 past its max speed at the next `enable`
-/// (an `encoder_jump` at once; this test failed so before the fix).
+/// controlled ramp (7–13 mrad) and snaps φ1 past its max speed at the next
+/// `enable` (an `encoder_jump` at once; this test failed so before the
+/// fix). Run at the shipped 1 kHz: at the suite's 500 Hz the wheels'
+/// anti-phase (torsion) mode goes unstable within ≈ 50 ms of about half
+/// the `enable`s after this stop, which the encoder-jump check then stops
+/// (docs/faults.md, finding 6).
 #[test]
 fn amplifier_fault_on_a_wheel() {
     run(&Scenario {
@@ -153,9 +181,11 @@ fn amplifier_fault_on_a_wheel() {
         causes: &["amplifier_fault"],
         axis: Some(6),
         safe_within: CONTROLLED,
-        axis_within: Duration::from_millis(50),
+        axis_within: OWN_AXIS,
         release_jumps: false,
         moved_within: None,
+        rate_hz: Some(1000),
+        twist_within: Some((5, 6, 0.0005)),
     });
 }
 
@@ -167,10 +197,8 @@ fn amplifier_fault_on_a_wheel() {
 fn daemon_killed_with_sigkill() {
     use serde_json::json;
     let _serial = fault_run::SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut rig = fault_run::Rig::start(&faults::DaemonSettings::default());
     let rt = fault_run::runtime();
-    let mut c = rt.block_on(socket_client::Client::connect(&rig.daemon.socket));
-    rt.block_on(fault_run::start_moving(&mut c, &rig));
+    let (mut rig, _client, _) = fault_run::moving_rig(&rt, &faults::DaemonSettings::default());
     let plc = faults::sim_command(rig.addr, "LIST PLC 1");
     assert!(plc.contains("P1000"), "no watchdog PLC downloaded: {plc:?}");
 
@@ -221,6 +249,8 @@ fn daemon_killed_with_sigkill() {
         axis_within: Duration::from_millis(150),
         release_jumps: false,
         moved_within: None,
+        rate_hz: None,
+        twist_within: None,
     };
     fault_run::print_row(
         &scenario,

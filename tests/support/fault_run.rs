@@ -39,6 +39,23 @@ pub struct Scenario {
     /// Bound on how far the faulted axis truly moves from the injection to
     /// the fault being reported (m or rad).
     pub moved_within: Option<f64>,
+    /// The daemon's rate when not the suite's 500 Hz (the exchange
+    /// deadline is then 80 % of the period).
+    pub rate_hz: Option<u32>,
+    /// Two axes joined by the tie rod whose twist (|difference| of their
+    /// true positions, m or rad) must stay within the bound while braked.
+    pub twist_within: Option<(usize, usize, f64)>,
+}
+
+impl Scenario {
+    fn daemon_settings(&self) -> DaemonSettings {
+        let mut settings = DaemonSettings::default();
+        if let Some(rate) = self.rate_hz {
+            settings.rate_hz = rate;
+            settings.exchange_deadline_us = 800_000 / rate;
+        }
+        settings
+    }
 }
 
 /// What one run measured.
@@ -111,8 +128,10 @@ impl Rig {
 /// Enables and starts the short move; returns once it is 0.7 s in with the
 /// amplifiers on. A fault the load on the machine causes before the
 /// injection (a spontaneous missed-cycle streak) is reset and the move
-/// started again, up to three times; returns how many such faults occurred.
-pub async fn start_moving(c: &mut Client, rig: &Rig) -> Vec<String> {
+/// started again, up to three times; returns the reasons of such faults.
+/// `Err` when such a fault left the machine away from the move's start
+/// (`run` refused): the rig must be started afresh.
+pub async fn start_moving(c: &mut Client, rig: &Rig) -> Result<Vec<String>, String> {
     let mut spontaneous = vec![];
     loop {
         status_until(c, Duration::from_secs(10), |s| {
@@ -121,6 +140,13 @@ pub async fn start_moving(c: &mut Client, rig: &Rig) -> Vec<String> {
         .await;
         assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
         let r = c.call("run", json!({ "trajectory": "short" })).await;
+        let away = r["error"]["data"]["reason"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("the trajectory starts"));
+        if away && !spontaneous.is_empty() {
+            spontaneous.push(r["error"]["message"].as_str().unwrap_or("").to_string());
+            return Err(format!("{spontaneous:?}"));
+        }
         assert_eq!(r["result"]["state"], "running", "{r}");
         tokio::time::sleep(Duration::from_millis(700)).await;
         let s = c.ok("status", json!({})).await;
@@ -129,7 +155,7 @@ pub async fn start_moving(c: &mut Client, rig: &Rig) -> Vec<String> {
                 !faults::outputs_safe(&rig.sim),
                 "amplifiers are off while running"
             );
-            return spontaneous;
+            return Ok(spontaneous);
         }
         assert_eq!(s["state"], "fault", "not running before the fault: {s}");
         spontaneous.push(s["fault"]["reason"].as_str().unwrap_or("").to_string());
@@ -142,13 +168,38 @@ pub async fn start_moving(c: &mut Client, rig: &Rig) -> Vec<String> {
     }
 }
 
+/// A fresh rig with the short move 0.7 s in. When a spontaneous fault
+/// (machine load) left the machine away from the move's start, the rig is
+/// started afresh, at most three times.
+pub fn moving_rig(
+    rt: &tokio::runtime::Runtime,
+    settings: &DaemonSettings,
+) -> (Rig, Client, Vec<String>) {
+    let mut restarts = vec![];
+    loop {
+        let rig = Rig::start(settings);
+        let mut c = rt.block_on(Client::connect(&rig.daemon.socket));
+        match rt.block_on(start_moving(&mut c, &rig)) {
+            Ok(mut spontaneous) => {
+                spontaneous.extend(restarts);
+                return (rig, c, spontaneous);
+            }
+            Err(why) => {
+                restarts.push(format!("rig restarted: {why}"));
+                assert!(
+                    restarts.len() < 3,
+                    "faults before any injection: {restarts:?}"
+                );
+            }
+        }
+    }
+}
+
 /// Runs `scenario`; panics on a wrong state, cause or a missed bound.
 pub fn run(scenario: &Scenario) -> Outcome {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let rig = Rig::start(&DaemonSettings::default());
     let rt = runtime();
-    let mut c = rt.block_on(Client::connect(&rig.daemon.socket));
-    let spontaneous = rt.block_on(start_moving(&mut c, &rig));
+    let (rig, mut c, spontaneous) = moving_rig(&rt, &scenario.daemon_settings());
     if !spontaneous.is_empty() {
         println!(
             "{}: faults before the injection (machine load), retried: {spontaneous:?}",
@@ -227,6 +278,18 @@ pub fn run(scenario: &Scenario) -> Outcome {
             scenario.name,
             moved * 1e3,
             bound * 1e3
+        );
+    }
+
+    if let Some((a, b, bound)) = scenario.twist_within {
+        let m = rig.sim.machine();
+        let m = m.lock().expect("machine lock");
+        let q = m.plant().state().q;
+        let twist = (q[a - 1] - q[b - 1]).abs();
+        assert!(
+            twist <= bound,
+            "{}: axes {a} and {b} braked {twist:.6} apart (bound {bound}): the tie rod is wound up",
+            scenario.name
         );
     }
 
