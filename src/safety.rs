@@ -321,6 +321,14 @@ pub enum Refusal {
         distance: f64,
         limit: f64,
     },
+    /// The trajectory starts outside this axis's configured travel
+    /// (`approach` would drive it there).
+    StartOutsideTravel {
+        axis: usize,
+        position: f64,
+        min: f64,
+        max: f64,
+    },
 }
 
 impl fmt::Display for Refusal {
@@ -355,7 +363,17 @@ impl fmt::Display for Refusal {
                 limit,
             } => write!(
                 f,
-                "the trajectory starts {distance:.6} from axis {}'s position, beyond its following-error limit {limit}; bring the axis to the start first",
+                "the trajectory starts {distance:.6} from axis {}'s position, beyond its following-error limit {limit}; send `approach` with this trajectory first",
+                axis + 1
+            ),
+            Self::StartOutsideTravel {
+                axis,
+                position,
+                min,
+                max,
+            } => write!(
+                f,
+                "the trajectory starts at {position:.6} on axis {}, outside its travel [{min}, {max}] (axes[{axis}].position_min/max)",
                 axis + 1
             ),
         }
@@ -485,13 +503,13 @@ impl SafetyParams {
             count: 0.0,
             stall_voltage: 0.0,
         }; AXES];
-        for (limits, axis) in axes.iter_mut().zip(&config.axes) {
+        for (index, (limits, axis)) in axes.iter_mut().zip(&config.axes).enumerate() {
             *limits = AxisLimits {
                 max_speed: axis.max_speed,
                 following_error_limit: axis.following_error_limit,
                 voltage_clamp: axis.voltage_clamp,
                 clamp_time_limit: Duration::from_millis(axis.clamp_time_limit_ms),
-                count: 1.0 / axis.counts_per_unit.abs(),
+                count: 1.0 / config.counts_per_unit(index).abs(),
                 stall_voltage: config.safety.stall_voltage.of(axis.kind),
             };
         }

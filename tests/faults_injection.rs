@@ -4,7 +4,9 @@
 //! fault) must bring the daemon to Fault with the right cause, the outputs
 //! to zero with the amplifiers off within a bound, and back to Idle on
 //! `reset` without a restart (then `enable` works). Run with `--nocapture`
-//! to see the measured times (`FAULT-RESULT` rows).
+//! to see the measured times (`FAULT-RESULT` rows). The link faults that
+//! act on binary replies (closed, delayed, dropped) run in `dpram` cyclic
+//! mode too.
 
 #[path = "support/fault_run.rs"]
 mod fault_run;
@@ -15,7 +17,7 @@ mod socket_client;
 
 use std::time::Duration;
 
-use fault_run::{run, Scenario};
+use fault_run::{run, run_with, Scenario};
 
 const LINK: &[&str] = &["link_lost", "link_missed_cycles"];
 /// A link fault stops at once: the UMAC's outputs are zero by the
@@ -33,53 +35,90 @@ const OWN_AXIS: Duration = Duration::from_millis(25);
 /// immediate stop.
 const FROZEN: Duration = Duration::from_millis(600);
 
+const CLOSED: Scenario = Scenario {
+    name: "connection closed",
+    inject: "SIM FAULT CLOSE",
+    // The socket closes: the exchange fails at once.
+    causes: &["link_lost"],
+    axis: None,
+    safe_within: IMMEDIATE,
+    axis_within: IMMEDIATE,
+    release_jumps: false,
+    moved_within: None,
+    twist_within: None,
+};
+
+const DELAYED: Scenario = Scenario {
+    name: "replies delayed 50 ms (deadline 1.5 ms)",
+    inject: "SIM FAULT DELAY 50",
+    causes: &["link_missed_cycles"],
+    axis: None,
+    safe_within: IMMEDIATE,
+    axis_within: IMMEDIATE,
+    release_jumps: false,
+    moved_within: None,
+    twist_within: None,
+};
+
+const DROPPED: Scenario = Scenario {
+    name: "reply dropped",
+    inject: "SIM FAULT DROP 1",
+    causes: &["link_missed_cycles"],
+    axis: None,
+    safe_within: IMMEDIATE,
+    axis_within: IMMEDIATE,
+    release_jumps: false,
+    moved_within: None,
+    twist_within: None,
+};
+
 #[test]
 fn connection_closed() {
-    run(&Scenario {
-        name: "connection closed",
-        inject: "SIM FAULT CLOSE",
-        // The socket closes: the exchange fails at once.
-        causes: &["link_lost"],
-        axis: None,
-        safe_within: IMMEDIATE,
-        axis_within: IMMEDIATE,
-        release_jumps: false,
-        moved_within: None,
-        rate_hz: None,
-        twist_within: None,
-    });
+    run(&CLOSED);
 }
 
 #[test]
 fn replies_delayed_past_the_deadline() {
-    run(&Scenario {
-        name: "replies delayed 50 ms (deadline 1.5 ms)",
-        inject: "SIM FAULT DELAY 50",
-        causes: &["link_missed_cycles"],
-        axis: None,
-        safe_within: IMMEDIATE,
-        axis_within: IMMEDIATE,
-        release_jumps: false,
-        moved_within: None,
-        rate_hz: None,
-        twist_within: None,
-    });
+    run(&DELAYED);
 }
 
 #[test]
 fn replies_dropped() {
-    run(&Scenario {
-        name: "reply dropped",
-        inject: "SIM FAULT DROP 1",
-        causes: &["link_missed_cycles"],
-        axis: None,
-        safe_within: IMMEDIATE,
-        axis_within: IMMEDIATE,
-        release_jumps: false,
-        moved_within: None,
-        rate_hz: None,
-        twist_within: None,
-    });
+    run(&DROPPED);
+}
+
+fn dpram() -> faults::DaemonSettings {
+    faults::DaemonSettings {
+        cyclic_mode: "dpram",
+        ..faults::DaemonSettings::default()
+    }
+}
+
+#[test]
+fn connection_closed_in_dpram_mode() {
+    let scenario = Scenario {
+        name: "connection closed (dpram)",
+        ..CLOSED
+    };
+    run_with(&scenario, &dpram());
+}
+
+#[test]
+fn replies_delayed_past_the_deadline_in_dpram_mode() {
+    let scenario = Scenario {
+        name: "replies delayed 50 ms (dpram)",
+        ..DELAYED
+    };
+    run_with(&scenario, &dpram());
+}
+
+#[test]
+fn replies_dropped_in_dpram_mode() {
+    let scenario = Scenario {
+        name: "reply dropped (dpram)",
+        ..DROPPED
+    };
+    run_with(&scenario, &dpram());
 }
 
 #[test]
@@ -93,7 +132,6 @@ fn reply_bytes_corrupted() {
         axis_within: IMMEDIATE,
         release_jumps: false,
         moved_within: None,
-        rate_hz: None,
         twist_within: None,
     });
 }
@@ -110,7 +148,6 @@ fn error_replies() {
         axis_within: IMMEDIATE,
         release_jumps: false,
         moved_within: None,
-        rate_hz: None,
         twist_within: None,
     });
 }
@@ -128,7 +165,6 @@ fn frozen_encoder() {
         // Before the effort-without-motion check: following_error after
         // 836–847 ms and ≈ 261 mm.
         moved_within: Some(0.030),
-        rate_hz: None,
         twist_within: None,
     });
 }
@@ -144,7 +180,6 @@ fn tripped_limit_switch() {
         axis_within: OWN_AXIS,
         release_jumps: false,
         moved_within: None,
-        rate_hz: None,
         twist_within: None,
     });
 }
@@ -160,7 +195,6 @@ fn amplifier_fault() {
         axis_within: OWN_AXIS,
         release_jumps: false,
         moved_within: None,
-        rate_hz: None,
         twist_within: None,
     });
 }
@@ -175,7 +209,12 @@ fn amplifier_fault() {
 /// (docs/faults.md, finding 6).
 #[test]
 fn amplifier_fault_on_a_wheel() {
-    run(&Scenario {
+    let shipped_rate = faults::DaemonSettings {
+        rate_hz: 1000,
+        exchange_deadline_us: 800,
+        ..faults::DaemonSettings::default()
+    };
+    let scenario = Scenario {
         name: "amplifier fault on axis 6 (wheel phi2)",
         inject: "SIM FAULT AMP 6 ON",
         causes: &["amplifier_fault"],
@@ -184,9 +223,9 @@ fn amplifier_fault_on_a_wheel() {
         axis_within: OWN_AXIS,
         release_jumps: false,
         moved_within: None,
-        rate_hz: Some(1000),
         twist_within: Some((5, 6, 0.0005)),
-    });
+    };
+    run_with(&scenario, &shipped_rate);
 }
 
 /// SIGKILL leaves the host unable to stop anything: the UMAC-side heartbeat
@@ -249,7 +288,6 @@ fn daemon_killed_with_sigkill() {
         axis_within: Duration::from_millis(150),
         release_jumps: false,
         moved_within: None,
-        rate_hz: None,
         twist_within: None,
     };
     fault_run::print_row(

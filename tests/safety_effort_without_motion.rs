@@ -43,9 +43,10 @@ fn the_case_2_dip_and_holding_raise_no_fault_with_the_shipped_limits() {
         let now = Duration::from_secs_f64(record.t);
         let mut feedback = Feedback::default();
         let mut counts = [0i64; AXES];
-        for (axis, limits) in gateway.axes.iter().enumerate() {
-            counts[axis] = (record.actual[axis] * limits.counts_per_unit).round() as i64;
-            feedback.position[axis] = counts[axis] as f64 / limits.counts_per_unit;
+        for (axis, count) in counts.iter_mut().enumerate() {
+            let counts_per_unit = gateway.counts_per_unit(axis);
+            *count = (record.actual[axis] * counts_per_unit).round() as i64;
+            feedback.position[axis] = *count as f64 / counts_per_unit;
         }
         let outputs = Outputs {
             voltage: record.voltage,

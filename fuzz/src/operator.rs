@@ -10,7 +10,8 @@ use std::sync::OnceLock;
 use std::future::Future;
 use std::task::{Context, Poll, Waker};
 
-use hcm_gateway::config::{Config, Gains};
+use hcm_gateway::config::Config;
+use hcm_gateway::control::settings::{gains_from_json, gains_to_json};
 use hcm_gateway::operator::lines::Frame;
 use hcm_gateway::operator::methods;
 use hcm_gateway::operator::rpc;
@@ -132,7 +133,7 @@ pub fn handle_line<C: Core>(
 fn check_call(call: &Call) {
     match call {
         Call::GainsSet { gains } => {
-            let again = Gains::from_json(gains.kind(), gains.to_json());
+            let again = gains_from_json(gains.law(), gains_to_json(gains));
             assert_eq!(
                 again.as_ref(),
                 Ok(&**gains),

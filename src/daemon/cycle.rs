@@ -7,9 +7,11 @@
 
 use std::time::{Duration, Instant};
 
-use crate::config::{Config, AXES};
+use super::approach::{Approach, ApproachLimits};
+use super::record::{Estimates, LoopRecord, RecordSink};
+use crate::config::{Config, Timing, AXES};
 use crate::link::{
-    dac_from_volts, AsciiCycle, CycleOutcome, LinkOutputs, LinkPort, RawFeedback, RawProgress,
+    dac_from_volts, CycleOutcome, LinkCycle, LinkOutputs, LinkPort, RawFeedback, RawProgress,
     RawReply,
 };
 use crate::rt::{Cycle, CycleContext};
@@ -33,6 +35,23 @@ impl Reference {
             position,
             ..Self::default()
         }
+    }
+
+    /// This sample of a trajectory whose time runs at `rate` (dτ/dt) with
+    /// `rate_change` (d²τ/dt²): the derivatives by the chain rule, so a
+    /// controlled stop's slowing reference stays self-consistent.
+    pub fn time_scaled(mut self, rate: f64, rate_change: f64) -> Self {
+        for axis in 0..AXES {
+            let (v, a, j) = (
+                self.velocity[axis],
+                self.acceleration[axis],
+                self.jerk[axis],
+            );
+            self.velocity[axis] = v * rate;
+            self.acceleration[axis] = a * rate * rate + v * rate_change;
+            self.jerk[axis] = j * rate * rate * rate + 3.0 * a * rate * rate_change;
+        }
+        self
     }
 }
 
@@ -62,6 +81,10 @@ pub trait LoopController: Send {
     fn applied(&mut self, voltage: &[f64; AXES]);
     /// Forget all history before a new start.
     fn reset(&mut self);
+    /// The observer's estimates after the last step (none without an observer).
+    fn estimates(&self) -> Option<Estimates> {
+        None
+    }
 }
 
 /// Longest raw command line passed to the UMAC.
@@ -82,6 +105,11 @@ pub enum LoopCommand {
     },
     /// Run the trajectory at this index of the configured table.
     Run {
+        id: u64,
+        trajectory: usize,
+    },
+    /// Move from the held position to the start of that trajectory.
+    Approach {
         id: u64,
         trajectory: usize,
     },
@@ -120,6 +148,8 @@ pub struct LoopState {
     pub link_up: bool,
     pub missed_cycles: u32,
     pub trajectory: Option<usize>,
+    /// The motion is the approach to `trajectory`'s start, not the trajectory.
+    pub approaching: bool,
     pub position: [f64; AXES],
     pub desired: [f64; AXES],
     pub voltage: [f64; AXES],
@@ -169,7 +199,7 @@ impl EncoderUnwrap {
 /// The gateway cycle.
 pub struct GatewayCycle {
     port: LinkPort,
-    link: Option<Box<AsciiCycle>>,
+    link: Option<Box<LinkCycle>>,
     safety: Safety,
     controller: Box<dyn LoopController>,
     trajectories: Vec<Box<dyn Trajectory>>,
@@ -187,17 +217,27 @@ pub struct GatewayCycle {
     reference: Reference,
     hold: [f64; AXES],
     running: Option<usize>,
+    /// `running` is the approach to that trajectory's start (`approach`).
+    approaching: bool,
+    approach: Approach,
+    approach_limits: ApproachLimits,
+    travel: [(f64, f64); AXES],
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
     /// When the cyclic request in flight was sent (cycle clock).
     request_sent: Duration,
+    /// Feedback has been read on the present link.
+    fed_since_link_up: bool,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
     pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
     /// Controllers built off the real-time thread, and the ring that takes
     /// the replaced ones back to be dropped there.
     swaps: rtrb::Consumer<Box<dyn LoopController>>,
     retired: rtrb::Producer<Box<dyn LoopController>>,
+    /// Every cycle's record, when recording (`set_recorder`).
+    recorder: Option<RecordSink>,
+    fresh: bool,
 }
 
 /// The rings through which a running loop's controller is replaced.
@@ -216,10 +256,7 @@ impl GatewayCycle {
         acks: rtrb::Producer<Ack>,
         swap: ControllerSwap,
     ) -> Self {
-        let mut counts_per_unit = [1.0; AXES];
-        for (c, axis) in counts_per_unit.iter_mut().zip(&config.axes) {
-            *c = axis.counts_per_unit;
-        }
+        let counts_per_unit = std::array::from_fn(|axis| config.counts_per_unit(axis));
         let rate = f64::from(config.rt.rate_hz);
         Self {
             port,
@@ -228,7 +265,13 @@ impl GatewayCycle {
             controller,
             trajectories,
             counts_per_unit,
-            exchange_deadline: Duration::from_micros(config.umac.exchange_deadline_us),
+            // In lockstep the simulated clock waits for the reply, so a slow
+            // (loaded) machine must not make missed cycles: the reply may
+            // take up to the connect timeout, and only then is the link lost.
+            exchange_deadline: match config.rt.timing {
+                Timing::Realtime => Duration::from_micros(config.umac.exchange_deadline_us),
+                Timing::Lockstep => Duration::from_millis(config.umac.connect_timeout_ms),
+            },
             missed_limit: config.umac.missed_cycle_limit,
             sample_every: (rate / config.operator.telemetry_max_hz).round().max(1.0) as u64,
             acks,
@@ -241,14 +284,33 @@ impl GatewayCycle {
             reference: Reference::default(),
             hold: [0.0; AXES],
             running: None,
+            approaching: false,
+            approach: Approach::default(),
+            approach_limits: ApproachLimits::from_config(config),
+            travel: std::array::from_fn(|axis| {
+                config
+                    .axes
+                    .get(axis)
+                    .map_or((f64::NEG_INFINITY, f64::INFINITY), |a| {
+                        (a.position_min, a.position_max)
+                    })
+            }),
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
             request_sent: Duration::ZERO,
+            fed_since_link_up: false,
             pending_raw: None,
             swaps: swap.swaps,
             retired: swap.retired,
+            recorder: None,
+            fresh: false,
         }
+    }
+
+    /// Records every cycle from now on into `sink`.
+    pub fn set_recorder(&mut self, sink: RecordSink) {
+        self.recorder = Some(sink);
     }
 
     fn swap_controller(&mut self, gains_only: bool) -> Result<State, Refusal> {
@@ -327,6 +389,7 @@ impl GatewayCycle {
             self.port.give_back(link);
         }
         self.link_losses += 1;
+        self.fed_since_link_up = false;
         self.outputs = LinkOutputs::default();
         let _ = self.safety.handle(Event::LinkDown, now);
         self.unwrap.reset();
@@ -344,6 +407,50 @@ impl GatewayCycle {
                 limit,
             })
         })
+    }
+
+    /// The first axis where `start` lies outside the configured travel.
+    fn start_outside(&self, start: &Reference) -> Option<Refusal> {
+        (0..AXES).find_map(|axis| {
+            let (min, max) = self.travel[axis];
+            let position = start.position[axis];
+            (!(min..=max).contains(&position)).then_some(Refusal::StartOutsideTravel {
+                axis,
+                position,
+                min,
+                max,
+            })
+        })
+    }
+
+    /// Plans the approach to trajectory `index`'s start and starts it.
+    fn start_approach(&mut self, index: usize, ctx: &CycleContext) -> Result<State, Refusal> {
+        let Some(start) = self.trajectories.get(index).map(|t| t.sample(0.0)) else {
+            return Err(Refusal::NotEnabled);
+        };
+        if self.safety.state() == State::Enabled {
+            if let Some(refusal) = self.start_outside(&start) {
+                return Err(refusal);
+            }
+            self.approach = Approach::plan(
+                self.hold,
+                start.position,
+                &self.approach_limits,
+                ctx.period.as_secs_f64(),
+            );
+        }
+        // Not enabled: the state machine says why.
+        self.event(Event::Run, ctx.now)
+    }
+
+    /// The motion being followed: the approach or a configured trajectory.
+    fn motion(&self) -> Option<&dyn Trajectory> {
+        let index = self.running?;
+        if self.approaching {
+            Some(&self.approach)
+        } else {
+            self.trajectories.get(index).map(|t| t.as_ref())
+        }
     }
 
     fn event(&mut self, event: Event, now: Duration) -> Result<State, Refusal> {
@@ -402,6 +509,16 @@ impl Cycle for GatewayCycle {
                 };
                 if result.is_ok() {
                     self.running = Some(trajectory);
+                    self.approaching = false;
+                    self.trajectory_time = 0.0;
+                }
+                (id, result)
+            }
+            LoopCommand::Approach { id, trajectory } => {
+                let result = self.start_approach(trajectory, ctx);
+                if result.is_ok() {
+                    self.running = Some(trajectory);
+                    self.approaching = true;
                     self.trajectory_time = 0.0;
                 }
                 (id, result)
@@ -421,9 +538,11 @@ impl Cycle for GatewayCycle {
     }
 
     fn exchange(&mut self, ctx: &CycleContext) {
+        self.fresh = false;
         if self.link.is_none() {
             if let Some(link) = self.port.take() {
                 self.link = Some(link);
+                self.fed_since_link_up = false;
                 self.unwrap.reset();
                 let _ = self.safety.handle(Event::LinkUp, ctx.now);
             } else {
@@ -448,6 +567,7 @@ impl Cycle for GatewayCycle {
         let deadline = began + self.exchange_deadline;
         match link.exchange(&self.outputs, deadline) {
             Ok(CycleOutcome::Fresh(raw)) => {
+                self.fresh = true;
                 self.feedback.read_after = self.request_sent;
                 self.feedback.read_by = ctx.now + began.elapsed();
                 self.raw = raw;
@@ -467,6 +587,7 @@ impl Cycle for GatewayCycle {
                 self.feedback.limit_minus = raw.limit_minus();
                 self.feedback.amp_fault = raw.amp_fault();
                 self.feedback.missed_cycles = 0;
+                self.fed_since_link_up = true;
             }
             Ok(CycleOutcome::Missed { consecutive }) => {
                 self.feedback.missed_cycles = consecutive;
@@ -490,16 +611,19 @@ impl Cycle for GatewayCycle {
         let dt = ctx.period.as_secs_f64();
         self.feedback.overrun_streak = ctx.overrun_streak;
         // Advance the trajectory by the speed the last verdict allowed.
-        let speed = match self.verdict.map(|v| v.action) {
-            Some(Action::Track) => 1.0,
-            Some(Action::Ramp { speed_scale }) => speed_scale,
-            _ => 0.0,
+        let (speed, speed_change) = match self.verdict.map(|v| v.action) {
+            Some(Action::Track) => (1.0, 0.0),
+            Some(Action::Ramp { speed_scale }) => (
+                speed_scale,
+                -1.0 / self.safety.params().stop_ramp.as_secs_f64().max(dt),
+            ),
+            _ => (0.0, 0.0),
         };
-        if let Some(index) = self.running {
-            if let Some(t) = self.trajectories.get(index) {
-                self.trajectory_time = (self.trajectory_time + dt * speed).min(t.duration());
-                self.reference = t.sample(self.trajectory_time);
-            }
+        if let Some(t) = self.motion() {
+            let time = (self.trajectory_time + dt * speed).min(t.duration());
+            let reference = t.sample(time).time_scaled(speed, speed_change);
+            self.trajectory_time = time;
+            self.reference = reference;
         }
         let state = self.safety.state();
         let powered = matches!(
@@ -521,23 +645,25 @@ impl Cycle for GatewayCycle {
         self.verdict = Some(verdict);
 
         let done = self
-            .running
-            .and_then(|i| self.trajectories.get(i))
+            .motion()
             .is_some_and(|t| self.trajectory_time >= t.duration());
         match verdict.state {
             State::Running | State::Stopping if done => {
                 let _ = self.safety.handle(Event::TrajectoryDone, ctx.now);
                 self.hold = self.reference.position;
                 self.running = None;
+                self.approaching = false;
             }
             State::Enabled if self.running.is_some() => {
                 // A controlled stop came to rest: hold there.
                 self.hold = self.reference.position;
                 self.running = None;
+                self.approaching = false;
             }
             State::Enabled => self.reference = Reference::hold(self.hold),
             State::Disconnected | State::Idle => {
                 self.running = None;
+                self.approaching = false;
                 self.reference = Reference::hold(self.measured.position);
             }
             _ => {}
@@ -546,6 +672,13 @@ impl Cycle for GatewayCycle {
             self.outputs.dac[axis] = dac_from_volts(self.voltage[axis]);
             self.outputs.amp_enable[axis] =
                 verdict.amplifiers_on() && !verdict.zero_axes.contains(axis);
+        }
+        // Outputs on their way now where the mode allows (dpram's SETMEM);
+        // a raw command's cycle sends none.
+        if self.pending_raw.is_none() {
+            if let Some(Err(_)) = self.link.as_mut().map(|l| l.post(&self.outputs)) {
+                self.lose_link(ctx.now);
+            }
         }
     }
 
@@ -556,6 +689,7 @@ impl Cycle for GatewayCycle {
             link_up: self.link.is_some(),
             missed_cycles: self.feedback.missed_cycles,
             trajectory: self.running,
+            approaching: self.approaching,
             position: self.measured.position,
             desired: self.reference.position,
             voltage: self.voltage,
@@ -563,7 +697,40 @@ impl Cycle for GatewayCycle {
         };
     }
 
+    /// Nothing moves and nothing is asked: waiting for a link, or linked
+    /// and read with the outputs off or holding, no raw command pending.
+    /// (A lockstep loop then lets no simulated time pass.)
+    fn quiescent(&self) -> bool {
+        if self.link.is_none() {
+            return !self.port.has_link();
+        }
+        if self.pending_raw.is_some() || !self.fed_since_link_up {
+            return false;
+        }
+        match self.safety.state() {
+            State::Idle => true,
+            State::Enabled => self.running.is_none(),
+            State::Fault => matches!(self.verdict.map(|v| v.action), Some(Action::Off)),
+            State::Disconnected | State::Running | State::Stopping => false,
+        }
+    }
+
     fn sample(&mut self, ctx: &CycleContext) -> Option<Sample> {
+        if let Some(sink) = self.recorder.as_mut() {
+            sink.push(LoopRecord {
+                cycle: ctx.cycle,
+                time: ctx.now,
+                state: self.safety.state(),
+                fresh: self.fresh,
+                trajectory: self.running,
+                trajectory_time: self.trajectory_time,
+                position: self.measured.position,
+                adc: self.measured.adc,
+                desired: self.reference.position,
+                voltage: self.voltage,
+                estimates: self.controller.estimates(),
+            });
+        }
         (ctx.cycle % self.sample_every == 0).then_some(Sample {
             cycle: ctx.cycle,
             time: ctx.now,

@@ -6,44 +6,14 @@
 
 use hcm_model::{DesiredState, HcmConfig, HcmDynamics, TravelAxis, Vector, AXES};
 
+use super::core::ControllerFactory;
 use super::cycle::{LoopController, Measured, Reference, Trajectory};
-use crate::config::{ControllerConfig as GainsConfig, Gains};
-use crate::control::gains::single_joint;
+use super::record::Estimates;
 use crate::control::{
-    AxisControllers, BcGains, Controller, ControllerConfig, ControllerGains, EstimatorConfig,
-    GainError, NdoGains, PerJoint, SlidingGains, StateEstimator,
+    AxisControllers, Controller, ControllerSettings, EstimatorConfig, GainError, Law,
+    StateEstimator,
 };
-
-/// The configuration's gains as the controllers' type (paper options:
-/// sign switching, the paper's adaptation law, δ̂ from zero).
-pub fn controller_gains(gains: &Gains) -> ControllerGains<6> {
-    let j = PerJoint::from_array;
-    let sliding = |c1, c2, k, h, lambda| SlidingGains {
-        c1: j(c1),
-        c2: j(c2),
-        k: j(k),
-        h: j(h),
-        lambda,
-        delta_initial: 0.0,
-        switching: Default::default(),
-        adaptation: Default::default(),
-    };
-    match gains {
-        Gains::Bc(g) => ControllerGains::Bc(BcGains {
-            c1: j(g.c1),
-            c2: j(g.c2),
-            c3: j(g.c3),
-        }),
-        Gains::Absmc(g) => ControllerGains::Absmc(sliding(g.c1, g.c2, g.k, g.h, g.lambda)),
-        Gains::AbsmcNdo(g) => ControllerGains::AbsmcNdo {
-            sliding: sliding(g.c1, g.c2, g.k, g.h, g.lambda),
-            observer: NdoGains {
-                p2: j(g.p2),
-                p3: j(g.p3),
-            },
-        },
-    }
-}
+use crate::simulate::gather;
 
 /// ABSMC+NDO (or ABSMC, BC) on axes 1–6 and the travel law on 7–8.
 pub struct PaperController {
@@ -53,22 +23,22 @@ pub struct PaperController {
     amplifier_gain: f64,
     /// Amperes per ADC count, per axis.
     amps_per_count: [f64; AXES],
+    /// ABSMC+NDO: the observer's estimates of the last step.
+    estimates: Option<Estimates>,
 }
 
 impl PaperController {
-    /// The selected controller with its configured gains on the nominal
-    /// model of `hcm`; the travel axes take the first slider's gains.
-    pub fn new(config: &GainsConfig, hcm: &HcmConfig) -> Result<Self, GainError> {
-        let gains = controller_gains(&config.gains(config.kind));
-        let limit = hcm.drive.voltage_limit;
-        let controllers = AxisControllers::new(
+    /// The selected controller with its configured gains and options on the
+    /// nominal model of `hcm`; the travel axes take the first slider's gains.
+    pub fn new(settings: &ControllerSettings, hcm: &HcmConfig) -> Result<Self, GainError> {
+        let controllers = AxisControllers::from_settings(
+            settings,
             HcmDynamics::from_config(hcm),
             [
                 TravelAxis::from_config(hcm, 0),
                 TravelAxis::from_config(hcm, 1),
             ],
-            ControllerConfig::new(gains, PerJoint::splat(limit)),
-            ControllerConfig::new(single_joint(&gains, 0), PerJoint::splat(limit)),
+            hcm.drive.voltage_limit,
         )?;
         let m = &hcm.motors;
         let full = [
@@ -86,6 +56,19 @@ impl PaperController {
             estimator: StateEstimator::new(EstimatorConfig::default()),
             amplifier_gain: hcm.drive.amplifier_gain,
             amps_per_count: full.map(|a| a / 32767.0),
+            estimates: (settings.kind == Law::AbsmcNdo).then(Estimates::default),
+        })
+    }
+}
+
+impl PaperController {
+    /// Builds the controller again for `controller.set` / `gains.set`, on
+    /// the same mechanism.
+    pub fn factory(hcm: HcmConfig) -> ControllerFactory {
+        Box::new(move |settings| {
+            PaperController::new(settings, &hcm)
+                .map(|c| Box::new(c) as Box<dyn LoopController>)
+                .map_err(|e| e.to_string())
         })
     }
 }
@@ -104,7 +87,12 @@ impl LoopController for PaperController {
             qdd: Vector::<AXES>::from_column_slice(&r.acceleration),
             qddd: Vector::<AXES>::from_column_slice(&r.jerk),
         };
-        let (motor_volts, _, _) = self.controllers.step(&measured, &desired, dt);
+        let (motor_volts, o6, o1) = self.controllers.step(&measured, &desired, dt);
+        if let Some(e) = self.estimates.as_mut() {
+            e.d1_hat = gather(&o6, &o1, |d| d.d1_hat, |d| d.d1_hat);
+            e.d2_hat = gather(&o6, &o1, |d| d.d2_hat, |d| d.d2_hat);
+            e.delta_hat = gather(&o6, &o1, |d| d.delta_hat, |d| d.delta_hat);
+        }
         motor_volts.map(|u| u / self.amplifier_gain)
     }
 
@@ -113,7 +101,14 @@ impl LoopController for PaperController {
         self.controllers.applied(&motor);
     }
 
+    fn estimates(&self) -> Option<Estimates> {
+        self.estimates
+    }
+
     fn reset(&mut self) {
+        if let Some(e) = self.estimates.as_mut() {
+            *e = Estimates::default();
+        }
         self.estimator.reset();
         self.controllers.hcm.reset();
         for t in &mut self.controllers.travel {

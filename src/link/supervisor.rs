@@ -8,8 +8,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::cyclic::AsciiCycle;
-use super::setup::establish;
+use super::lockstep::Pacing;
+use super::mode::LinkCycle;
+use super::setup::establish_paced;
 use crate::config::{AxisConfig, UmacConfig};
 
 /// Exponential backoff between connection attempts.
@@ -41,17 +42,22 @@ impl Backoff {
 
 /// The loop's end: new links arrive here, dead ones go back.
 pub struct LinkPort {
-    incoming: rtrb::Consumer<Box<AsciiCycle>>,
-    returned: rtrb::Producer<Box<AsciiCycle>>,
+    incoming: rtrb::Consumer<Box<LinkCycle>>,
+    returned: rtrb::Producer<Box<LinkCycle>>,
 }
 
 impl LinkPort {
+    /// Whether a newly set-up link is waiting to be taken.
+    pub fn has_link(&self) -> bool {
+        !self.incoming.is_empty()
+    }
+
     /// A newly set-up link, if one is waiting. Allocation-free.
-    pub fn take(&mut self) -> Option<Box<AsciiCycle>> {
+    pub fn take(&mut self) -> Option<Box<LinkCycle>> {
         self.incoming.pop().ok()
     }
     /// Hands a failed link back to be closed off the real-time thread.
-    pub fn give_back(&mut self, link: Box<AsciiCycle>) {
+    pub fn give_back(&mut self, link: Box<LinkCycle>) {
         // The ring holds one link and the supervisor sends a new one only
         // after taking the old one back, so there is always room.
         let _ = self.returned.push(link);
@@ -74,8 +80,17 @@ pub struct LinkSupervisor {
 }
 
 impl LinkSupervisor {
-    /// Starts the supervisor; returns it and the loop's port.
+    /// Starts the supervisor for realtime pacing; returns it and the loop's port.
     pub fn spawn(umac: UmacConfig, axes: Vec<AxisConfig>) -> std::io::Result<(Self, LinkPort)> {
+        Self::spawn_paced(umac, axes, Pacing::Realtime)
+    }
+
+    /// Starts the supervisor; every link it sets up is paced by `pacing`.
+    pub fn spawn_paced(
+        umac: UmacConfig,
+        axes: Vec<AxisConfig>,
+        pacing: Pacing,
+    ) -> std::io::Result<(Self, LinkPort)> {
         let (to_loop, incoming) = rtrb::RingBuffer::new(1);
         let (returned, from_loop) = rtrb::RingBuffer::new(1);
         let stop = Arc::new(AtomicBool::new(false));
@@ -85,7 +100,7 @@ impl LinkSupervisor {
             let stats = stats.clone();
             std::thread::Builder::new()
                 .name("umac-link".into())
-                .spawn(move || supervise(&umac, &axes, to_loop, from_loop, &stop, &stats))?
+                .spawn(move || supervise(&umac, &axes, pacing, to_loop, from_loop, &stop, &stats))?
         };
         Ok((
             Self {
@@ -134,8 +149,9 @@ fn nap(d: Duration, stop: &AtomicBool) {
 fn supervise(
     umac: &UmacConfig,
     axes: &[AxisConfig],
-    mut to_loop: rtrb::Producer<Box<AsciiCycle>>,
-    mut from_loop: rtrb::Consumer<Box<AsciiCycle>>,
+    pacing: Pacing,
+    mut to_loop: rtrb::Producer<Box<LinkCycle>>,
+    mut from_loop: rtrb::Consumer<Box<LinkCycle>>,
     stop: &AtomicBool,
     stats: &LinkStats,
 ) {
@@ -158,19 +174,24 @@ fn supervise(
             continue;
         }
         stats.attempts.fetch_add(1, Ordering::Relaxed);
-        match establish(umac, axes) {
+        match establish_paced(umac, axes, pacing) {
             Ok(session) => {
                 stats.connections.fetch_add(1, Ordering::Relaxed);
                 backoff.reset();
                 last_error.clear();
-                if to_loop.push(Box::new(AsciiCycle::new(session))).is_ok() {
+                if to_loop.push(Box::new(LinkCycle::new(session))).is_ok() {
                     loop_has_link = true;
                 }
             }
             Err(e) => {
                 let message = e.to_string();
                 if message != last_error {
-                    tracing::warn!("UMAC not available: {message}; retrying with backoff");
+                    if matches!(e, super::LinkError::Lockstep { .. }) {
+                        // A configuration mismatch, not an absent controller.
+                        tracing::error!("UMAC link refused: {message}; retrying with backoff");
+                    } else {
+                        tracing::warn!("UMAC not available: {message}; retrying with backoff");
+                    }
                     last_error = message;
                 }
                 nap(backoff.next_delay(), stop);

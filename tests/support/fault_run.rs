@@ -39,23 +39,9 @@ pub struct Scenario {
     /// Bound on how far the faulted axis truly moves from the injection to
     /// the fault being reported (m or rad).
     pub moved_within: Option<f64>,
-    /// The daemon's rate when not the suite's 500 Hz (the exchange
-    /// deadline is then 80 % of the period).
-    pub rate_hz: Option<u32>,
     /// Two axes joined by the tie rod whose twist (|difference| of their
     /// true positions, m or rad) must stay within the bound while braked.
     pub twist_within: Option<(usize, usize, f64)>,
-}
-
-impl Scenario {
-    fn daemon_settings(&self) -> DaemonSettings {
-        let mut settings = DaemonSettings::default();
-        if let Some(rate) = self.rate_hz {
-            settings.rate_hz = rate;
-            settings.exchange_deadline_us = 800_000 / rate;
-        }
-        settings
-    }
 }
 
 /// What one run measured.
@@ -147,9 +133,14 @@ pub async fn start_moving(c: &mut Client, rig: &Rig) -> Result<Vec<String>, Stri
             spontaneous.push(r["error"]["message"].as_str().unwrap_or("").to_string());
             return Err(format!("{spontaneous:?}"));
         }
-        assert_eq!(r["result"]["state"], "running", "{r}");
-        tokio::time::sleep(Duration::from_millis(700)).await;
-        let s = c.ok("status", json!({})).await;
+        let s = if r["error"]["data"]["state"] == "fault" {
+            // A spontaneous fault between `enable` and `run`.
+            c.ok("status", json!({})).await
+        } else {
+            assert_eq!(r["result"]["state"], "running", "{r}");
+            tokio::time::sleep(Duration::from_millis(700)).await;
+            c.ok("status", json!({})).await
+        };
         if s["state"] == "running" {
             assert!(
                 !faults::outputs_safe(&rig.sim),
@@ -197,9 +188,14 @@ pub fn moving_rig(
 
 /// Runs `scenario`; panics on a wrong state, cause or a missed bound.
 pub fn run(scenario: &Scenario) -> Outcome {
+    run_with(scenario, &DaemonSettings::default())
+}
+
+/// [`run`] with the daemon configured by `settings`.
+pub fn run_with(scenario: &Scenario, settings: &DaemonSettings) -> Outcome {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let rt = runtime();
-    let (rig, mut c, spontaneous) = moving_rig(&rt, &scenario.daemon_settings());
+    let (rig, mut c, spontaneous) = moving_rig(&rt, settings);
     if !spontaneous.is_empty() {
         println!(
             "{}: faults before the injection (machine load), retried: {spontaneous:?}",
