@@ -503,13 +503,13 @@ impl SafetyParams {
             count: 0.0,
             stall_voltage: 0.0,
         }; AXES];
-        for (i, (limits, axis)) in axes.iter_mut().zip(&config.axes).enumerate() {
+        for (index, (limits, axis)) in axes.iter_mut().zip(&config.axes).enumerate() {
             *limits = AxisLimits {
                 max_speed: axis.max_speed,
                 following_error_limit: axis.following_error_limit,
                 voltage_clamp: axis.voltage_clamp,
                 clamp_time_limit: Duration::from_millis(axis.clamp_time_limit_ms),
-                count: 1.0 / config.counts_per_unit(i).abs(),
+                count: 1.0 / config.counts_per_unit(index).abs(),
                 stall_voltage: config.safety.stall_voltage.of(axis.kind),
             };
         }

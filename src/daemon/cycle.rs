@@ -225,10 +225,10 @@ pub struct GatewayCycle {
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
-    /// Feedback has been read on the present link.
-    fed_since_link_up: bool,
     /// When the cyclic request in flight was sent (cycle clock).
     request_sent: Duration,
+    /// Feedback has been read on the present link.
+    fed_since_link_up: bool,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
     pending_raw: Option<(u64, u32, usize, [u8; RAW_COMMAND])>,
     /// Controllers built off the real-time thread, and the ring that takes
@@ -298,8 +298,8 @@ impl GatewayCycle {
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
-            fed_since_link_up: false,
             request_sent: Duration::ZERO,
+            fed_since_link_up: false,
             pending_raw: None,
             swaps: swap.swaps,
             retired: swap.retired,
