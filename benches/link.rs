@@ -2,9 +2,10 @@
 //! (not criterion: these are long real-time runs, measured by the loop's own
 //! allocation-free histograms). `cargo bench --bench link -- <what> [secs]`:
 //!
-//! - `rate [secs]`: steps the control rate up (1, 2, 2.26, 3, 4, 5 kHz) and
-//!   reports whether each ran `secs` (10) seconds holding position with no
-//!   overrun and no fault, in `ascii` mode.
+//! - `rate [secs] [ascii|dpram]`: steps the control rate up (1, 2, 2.26, 3,
+//!   4, 5 kHz) and reports whether each ran `secs` (10) seconds holding
+//!   position with no overrun and no fault, in the cyclic mode given (both,
+//!   one after the other, without one).
 //! - `timing [secs]`: 1 kHz and 2 kHz for `secs` (60) seconds each, without
 //!   and with a busy-loop thread on the other core (loop pinned to CPU 1,
 //!   load on CPU 0): wake latency and period p50/p99/p99.9/max.
@@ -21,7 +22,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use hcm_gateway::commands::demo::{DemoSession, SessionOptions};
-use hcm_gateway::config::AXES;
+use hcm_gateway::config::{CyclicMode, AXES};
 use hcm_gateway::link::{establish, AsciiCycle, CycleOutcome, LinkOutputs};
 use hcm_gateway::operator::Call;
 use hcm_gateway::rt::{Histogram, Percentiles, TimingSummary};
@@ -41,8 +42,14 @@ fn row(name: &str, p: &Percentiles) -> String {
     )
 }
 
-/// Holds position at `rate` for `secs`; the loop's timing and the final state.
-fn hold(rate: u32, secs: f64, core: Option<usize>) -> (TimingSummary, String, u64) {
+/// Holds position at `rate` for `secs` in `mode`; the loop's timing and the
+/// final state.
+fn hold(
+    rate: u32,
+    secs: f64,
+    core: Option<usize>,
+    mode: CyclicMode,
+) -> (TimingSummary, String, u64) {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -54,6 +61,7 @@ fn hold(rate: u32, secs: f64, core: Option<usize>) -> (TimingSummary, String, u6
             // The reply must arrive within 60 % of the period.
             exchange_deadline_us: Some(period_us * 6 / 10),
             core,
+            cyclic_mode: Some(mode),
             ..SessionOptions::default()
         };
         let session = DemoSession::start(&options).expect("demo session");
@@ -75,11 +83,12 @@ fn hold(rate: u32, secs: f64, core: Option<usize>) -> (TimingSummary, String, u6
     })
 }
 
-fn rate(secs: f64) {
-    println!("== rate: highest control rate held {secs} s without an overrun (ascii mode)");
+fn rate(secs: f64, mode: CyclicMode) {
+    let name = hcm_gateway::commands::demo::mode_name(mode);
+    println!("== rate: highest control rate held {secs} s without an overrun ({name} mode)");
     let mut best = None;
     for rate in [1000, 2000, 2260, 3000, 4000, 5000] {
-        let (t, state, overruns) = hold(rate, secs, None);
+        let (t, state, overruns) = hold(rate, secs, None, mode);
         let ok = overruns == 0 && state == "enabled";
         println!(
             "{rate:>5} Hz: {}  overruns while enabled {overruns}, state {state}; exchange p99 {:.1} µs max {:.1} µs, period max {:.1} µs",
@@ -115,7 +124,7 @@ fn timing(secs: f64) {
                     }
                 })
             });
-            let (t, state, overruns) = hold(rate, secs, Some(1));
+            let (t, state, overruns) = hold(rate, secs, Some(1), CyclicMode::Ascii);
             stop.store(true, Ordering::Relaxed);
             if let Some(l) = load {
                 let _ = l.join();
@@ -234,16 +243,28 @@ fn main() {
             .unwrap_or(default)
     };
     match args.first().map(String::as_str) {
-        Some("rate") => rate(number(10.0)),
+        Some("rate") => {
+            let modes = match args.get(2).map(String::as_str) {
+                Some("ascii") => vec![CyclicMode::Ascii],
+                Some("dpram") => vec![CyclicMode::Dpram],
+                _ => vec![CyclicMode::Ascii, CyclicMode::Dpram],
+            };
+            for mode in modes {
+                rate(number(10.0), mode);
+            }
+        }
         Some("timing") => timing(number(60.0)),
         Some("echo") => echo(number(20000.0) as usize),
         None => {
             echo(20000);
-            rate(10.0);
+            rate(10.0, CyclicMode::Ascii);
+            rate(10.0, CyclicMode::Dpram);
             timing(60.0);
         }
         Some(other) => {
-            eprintln!("unknown benchmark {other:?}: rate [secs] | timing [secs] | echo [n]");
+            eprintln!(
+                "unknown benchmark {other:?}: rate [secs] [ascii|dpram] | timing [secs] | echo [n]"
+            );
             std::process::exit(2);
         }
     }
