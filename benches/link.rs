@@ -11,7 +11,9 @@
 //!   load on CPU 0): wake latency and period p50/p99/p99.9/max.
 //! - `echo [n]`: `n` (20000) cyclic exchanges (the daemon's `AsciiCycle`)
 //!   against sim-umac and, in the same run, a bare TCP echo on loopback of
-//!   the same request and reply sizes; the ratio of the medians.
+//!   the same request and reply sizes; the ratio of the medians; then the
+//!   same for the dpram exchange (`LinkCycle` in dpram mode: SETMEM and
+//!   GETMEM) against an echo of the same two round trips.
 //!
 //! With no argument, all three with their defaults.
 
@@ -23,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use hcm_gateway::commands::demo::{DemoSession, SessionOptions};
 use hcm_gateway::config::{CyclicMode, AXES};
-use hcm_gateway::link::{establish, AsciiCycle, CycleOutcome, LinkOutputs};
+use hcm_gateway::link::{establish, AsciiCycle, CycleOutcome, LinkCycle, LinkOutputs};
 use hcm_gateway::operator::Call;
 use hcm_gateway::rt::{Histogram, Percentiles, TimingSummary};
 
@@ -147,23 +149,80 @@ fn timing(secs: f64) {
     }
 }
 
-/// A loopback server that reads `request` bytes and answers `reply` bytes.
-fn echo_server(request: usize, reply: usize) -> SocketAddr {
+/// A loopback server that, for each (request, reply) size pair in turn,
+/// reads `request` bytes and answers `reply` bytes, round and round.
+fn echo_server(sizes: Vec<(usize, usize)>) -> SocketAddr {
     let listener = TcpListener::bind("127.0.0.1:0").expect("bind");
     let addr = listener.local_addr().expect("addr");
     std::thread::spawn(move || {
         if let Ok((mut s, _)) = listener.accept() {
             let _ = s.set_nodelay(true);
-            let mut buf = vec![0u8; request];
-            let answer = vec![b'0'; reply];
-            while s.read_exact(&mut buf).is_ok() {
-                if s.write_all(&answer).is_err() {
-                    break;
+            let mut buf = vec![0u8; sizes.iter().map(|p| p.0).max().unwrap_or(0)];
+            let answer = vec![b'0'; sizes.iter().map(|p| p.1).max().unwrap_or(0)];
+            'serve: loop {
+                for &(request, reply) in &sizes {
+                    if s.read_exact(&mut buf[..request]).is_err()
+                        || s.write_all(&answer[..reply]).is_err()
+                    {
+                        break 'serve;
+                    }
                 }
             }
         }
     });
     addr
+}
+
+/// The ratio lines of one exchange-versus-echo comparison.
+fn report(what: &str, exchange: &Histogram, tcp: &Histogram) {
+    let (e, t) = (exchange.summary(), tcp.summary());
+    println!("{}", row(what, &e));
+    println!("{}", row("bare TCP echo", &t));
+    println!(
+        "ratio exchange/echo: p50 {:.2}, p99 {:.2}, mean {:.2}",
+        e.p50_ns as f64 / t.p50_ns.max(1) as f64,
+        e.p99_ns as f64 / t.p99_ns.max(1) as f64,
+        e.mean_ns as f64 / t.mean_ns.max(1) as f64
+    );
+}
+
+/// The dpram exchange (SETMEM of the 36-byte output block, GETMEM of the
+/// 104-byte feedback block: two round trips) against a bare TCP echo of the
+/// same two packet sizes, interleaved.
+fn echo_dpram(n: usize) {
+    println!("== echo (dpram): {n} exchanges (SETMEM 44 B -> 1 B, GETMEM 8 B -> 104 B) vs a bare TCP echo of the same two round trips");
+    let mut sim_config = sim_umac::SimConfig::shipped();
+    sim_config.file.server.listen = SocketAddr::from(([127, 0, 0, 1], 0));
+    sim_config.file.timing.mode = sim_umac::TimingMode::Realtime;
+    let sim = sim_umac::spawn(sim_config).expect("sim-umac");
+    let mut config = hcm_gateway::commands::demo::embedded_config().expect("config");
+    config.umac.address = sim.local_addr().to_string();
+    config.umac.cyclic_mode = CyclicMode::Dpram;
+    let mut cycle = LinkCycle::new(establish(&config.umac, &config.axes).expect("link set-up"));
+    let outputs = LinkOutputs::default();
+    let sizes = vec![(8 + 36, 1), (8, 104)];
+    let mut stream = TcpStream::connect(echo_server(sizes.clone())).expect("echo");
+    stream.set_nodelay(true).expect("nodelay");
+    let mut buf = vec![0u8; 104];
+    let (mut exchange, mut tcp) = (Histogram::new(), Histogram::new());
+    for _ in 0..200 {
+        let _ = cycle.exchange(&outputs, Instant::now() + Duration::from_secs(1));
+    }
+    for _ in 0..n {
+        let t0 = Instant::now();
+        match cycle.exchange(&outputs, Instant::now() + Duration::from_secs(1)) {
+            Ok(CycleOutcome::Fresh(_)) => exchange.record(t0.elapsed().as_nanos() as u64),
+            other => panic!("dpram exchange: {other:?}"),
+        }
+        let t0 = Instant::now();
+        for &(request, reply) in &sizes {
+            stream.write_all(&buf[..request]).expect("echo write");
+            stream.read_exact(&mut buf[..reply]).expect("echo read");
+        }
+        tcp.record(t0.elapsed().as_nanos() as u64);
+    }
+    report("dpram exchange", &exchange, &tcp);
+    sim.shutdown();
 }
 
 fn echo(n: usize) {
@@ -202,7 +261,7 @@ fn echo(n: usize) {
         let _ = cycle.exchange(&outputs, Instant::now() + Duration::from_secs(1));
     }
     let reply_len = cycle.connection().reply().len();
-    let mut stream = TcpStream::connect(echo_server(request_len, reply_len)).expect("echo");
+    let mut stream = TcpStream::connect(echo_server(vec![(request_len, reply_len)])).expect("echo");
     stream.set_nodelay(true).expect("nodelay");
     let req = vec![b'M'; request_len];
     let mut rep = vec![0u8; reply_len];
@@ -218,16 +277,8 @@ fn echo(n: usize) {
         stream.read_exact(&mut rep).expect("echo read");
         tcp.record(t0.elapsed().as_nanos() as u64);
     }
-    let (e, t) = (exchange.summary(), tcp.summary());
     println!("request {request_len} B, reply {reply_len} B");
-    println!("{}", row("cyclic exchange", &e));
-    println!("{}", row("bare TCP echo", &t));
-    println!(
-        "ratio exchange/echo: p50 {:.2}, p99 {:.2}, mean {:.2}",
-        e.p50_ns as f64 / t.p50_ns.max(1) as f64,
-        e.p99_ns as f64 / t.p99_ns.max(1) as f64,
-        e.mean_ns as f64 / t.mean_ns.max(1) as f64
-    );
+    report("cyclic exchange", &exchange, &tcp);
     sim.shutdown();
 }
 
@@ -254,9 +305,13 @@ fn main() {
             }
         }
         Some("timing") => timing(number(60.0)),
-        Some("echo") => echo(number(20000.0) as usize),
+        Some("echo") => {
+            echo(number(20000.0) as usize);
+            echo_dpram(number(20000.0) as usize);
+        }
         None => {
             echo(20000);
+            echo_dpram(20000);
             rate(10.0, CyclicMode::Ascii);
             rate(10.0, CyclicMode::Dpram);
             timing(60.0);
