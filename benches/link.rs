@@ -203,7 +203,7 @@ fn echo_dpram(n: usize) {
     let sizes = vec![(8 + 36, 1), (8, 104)];
     let mut stream = TcpStream::connect(echo_server(sizes.clone())).expect("echo");
     stream.set_nodelay(true).expect("nodelay");
-    let mut buf = vec![0u8; 104];
+    let mut buf = [0u8; 104];
     let (mut exchange, mut tcp) = (Histogram::new(), Histogram::new());
     for _ in 0..200 {
         let _ = cycle.exchange(&outputs, Instant::now() + Duration::from_secs(1));
