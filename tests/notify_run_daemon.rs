@@ -184,6 +184,19 @@ fn lockstep_against_a_controller_on_its_own_clock_is_refused_at_link_set_up() {
         refused.contains("rt.timing = \"lockstep\"") && refused.contains("ERR001"),
         "{refused}"
     );
+    // `status` says so too.
+    let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+        .arg("ctl")
+        .arg("--socket")
+        .arg(dir.path().join("gw.sock"))
+        .args(["status", "--json"])
+        .output()
+        .unwrap();
+    let status: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
+    assert_eq!(status["link_up"], false, "{status}");
+    let why = status["link_error"].as_str().unwrap_or_default();
+    assert!(why.contains("rt.timing"), "{status}");
     // SAFETY: kill(2) on the child this test spawned.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     assert!(child.wait().unwrap().success());

@@ -151,6 +151,7 @@ impl Gateway {
         let shared = ends.shared.clone();
         let mut core = LoopCore::new(config, ends.commands, ack_rx, ends.snapshot);
         core.set_controller_factory(factory, swap_tx, retired_rx);
+        core.set_link_stats(supervisor.shared_stats());
         let core = spawn_core(core)?;
 
         let (tx, rx) = watch::channel(TelemetryFrame::default());

@@ -37,6 +37,7 @@ pub struct LoopCore {
     controller: ControllerConfig,
     next_id: u64,
     swapper: Option<Swapper>,
+    link_stats: Option<std::sync::Arc<crate::link::LinkStats>>,
 }
 
 impl LoopCore {
@@ -54,7 +55,13 @@ impl LoopCore {
             controller: config.controller.clone(),
             next_id: 1,
             swapper: None,
+            link_stats: None,
         }
+    }
+
+    /// Lets `status` say why the link is down (the supervisor's last error).
+    pub fn set_link_stats(&mut self, stats: std::sync::Arc<crate::link::LinkStats>) {
+        self.link_stats = Some(stats);
     }
 
     /// Lets `controller.set` and `gains.set` rebuild the loop's controller.
@@ -160,6 +167,11 @@ impl Core for LoopCore {
                     "cycle": snap.cycle,
                     "missed_cycles": s.missed_cycles,
                     "link_losses": s.link_losses,
+                    "link_error": if s.link_up {
+                        None
+                    } else {
+                        self.link_stats.as_ref().and_then(|l| l.last_error())
+                    },
                     "position": s.position,
                 }))
             }

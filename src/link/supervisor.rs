@@ -64,12 +64,28 @@ impl LinkPort {
     }
 }
 
-/// Counters for status and tests.
+/// Counters for status and tests, and why the last attempt failed (shared
+/// by the supervisor and the operator core only, never the loop).
 #[derive(Debug, Default)]
 pub struct LinkStats {
     pub attempts: AtomicU64,
     pub connections: AtomicU64,
     pub returned: AtomicU64,
+    last_error: std::sync::Mutex<Option<String>>,
+}
+
+impl LinkStats {
+    /// Why the last connection attempt failed; `None` once a link is set up.
+    pub fn last_error(&self) -> Option<String> {
+        self.last_error
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
+    fn set_last_error(&self, error: Option<String>) {
+        *self.last_error.lock().unwrap_or_else(|e| e.into_inner()) = error;
+    }
 }
 
 /// The running supervisor thread.
@@ -114,6 +130,11 @@ impl LinkSupervisor {
 
     pub fn stats(&self) -> &LinkStats {
         &self.stats
+    }
+
+    /// The counters, to be read from another thread.
+    pub fn shared_stats(&self) -> Arc<LinkStats> {
+        self.stats.clone()
     }
 
     /// Stops the thread (closing any link it holds) and waits for it.
@@ -179,12 +200,14 @@ fn supervise(
                 stats.connections.fetch_add(1, Ordering::Relaxed);
                 backoff.reset();
                 last_error.clear();
+                stats.set_last_error(None);
                 if to_loop.push(Box::new(LinkCycle::new(session))).is_ok() {
                     loop_has_link = true;
                 }
             }
             Err(e) => {
                 let message = e.to_string();
+                stats.set_last_error(Some(message.clone()));
                 if message != last_error {
                     if matches!(e, super::LinkError::Lockstep { .. }) {
                         // A configuration mismatch, not an absent controller.
