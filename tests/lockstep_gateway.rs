@@ -1,7 +1,7 @@
 //! The daemon in lockstep timing against sim-umac: each cycle steps the
 //! simulated servo clock so that plant time advances exactly one control
 //! period per cycle on average; two identical runs end in bit-identical
-//! plant states; a controller that cannot be stepped (sim-umac on its wall
+//! plant states (in both cyclic modes); a controller that cannot be stepped (sim-umac on its wall
 //! clock, like a real UMAC) is refused at link set-up, naming `rt.timing`.
 
 #[path = "support/dip_run.rs"]
@@ -10,7 +10,7 @@ mod dip_run;
 use std::time::Duration;
 
 use hcm_gateway::commands::demo::{embedded_config, DemoSession, SessionOptions};
-use hcm_gateway::config::Timing;
+use hcm_gateway::config::{CyclicMode, Timing};
 use hcm_gateway::link::{establish_paced, Connection, LinkError, Pacing, ServoSteps};
 use hcm_gateway::operator::Call;
 use sim_umac::{SimConfig, TimingMode};
@@ -35,7 +35,7 @@ struct RunEnd {
     position: Vec<u64>,
 }
 
-fn lockstep_run() -> (RunEnd, Duration) {
+fn lockstep_run(mode: CyclicMode) -> (RunEnd, Duration) {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -43,6 +43,7 @@ fn lockstep_run() -> (RunEnd, Duration) {
     runtime.block_on(async {
         let session = DemoSession::start(&SessionOptions {
             timing: Timing::Lockstep,
+            cyclic_mode: Some(mode),
             duration: Some(RUN_S),
             ..SessionOptions::default()
         })
@@ -90,9 +91,21 @@ fn lockstep_run() -> (RunEnd, Duration) {
 
 #[test]
 fn lockstep_runs_step_one_control_period_per_cycle_and_repeat_bit_for_bit() {
-    let (first, wall) = lockstep_run();
-    let (second, _) = lockstep_run();
-    assert_eq!(first, second, "two identical lockstep runs differ");
+    steps_one_control_period_per_cycle_and_repeats_bit_for_bit(CyclicMode::Ascii);
+}
+
+#[test]
+fn lockstep_runs_repeat_bit_for_bit_in_dpram_mode() {
+    steps_one_control_period_per_cycle_and_repeats_bit_for_bit(CyclicMode::Dpram);
+}
+
+fn steps_one_control_period_per_cycle_and_repeats_bit_for_bit(mode: CyclicMode) {
+    let (first, wall) = lockstep_run(mode);
+    let (second, _) = lockstep_run(mode);
+    assert_eq!(
+        first, second,
+        "{mode:?}: two identical lockstep runs differ"
+    );
 
     // Every loop cycle exchanged once and stepped the servo clock by the
     // rounded running total of control periods.
@@ -116,7 +129,7 @@ fn lockstep_runs_step_one_control_period_per_cycle_and_repeat_bit_for_bit() {
         first.loop_cycles
     );
     println!(
-        "lockstep: {} cycles ({loop_s:.3} s simulated) in {wall:?} wall, {:.2}× real time",
+        "lockstep {mode:?}: {} cycles ({loop_s:.3} s simulated) in {wall:?} wall, {:.2}× real time",
         first.loop_cycles,
         RUN_S / wall.as_secs_f64()
     );
