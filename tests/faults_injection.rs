@@ -175,14 +175,28 @@ fn amplifier_fault() {
 /// possible): it comes up idle and `enable` works.
 #[test]
 fn daemon_killed_with_sigkill() {
+    killed_with_sigkill(&faults::DaemonSettings::default(), "LIST PLC 1", "P1000");
+}
+
+/// The same in dpram mode: PLC 0 watches the DPRAM heartbeat word (M190)
+/// and stops copying the host's last outputs.
+#[test]
+fn daemon_killed_with_sigkill_in_dpram_mode() {
+    killed_with_sigkill(&dpram(), "LIST PLC 0", "M190");
+}
+
+fn killed_with_sigkill(settings: &faults::DaemonSettings, listing: &str, heartbeat: &str) {
     use serde_json::json;
     let _serial = fault_run::SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let mut rig = fault_run::Rig::start(&faults::DaemonSettings::default());
+    let mut rig = fault_run::Rig::start(settings);
     let rt = fault_run::runtime();
     let mut c = rt.block_on(socket_client::Client::connect(&rig.daemon.socket));
     rt.block_on(fault_run::start_moving(&mut c, &rig));
-    let plc = faults::sim_command(rig.addr, "LIST PLC 1");
-    assert!(plc.contains("P1000"), "no watchdog PLC downloaded: {plc:?}");
+    let plc = faults::sim_command(rig.addr, listing);
+    assert!(
+        plc.contains(heartbeat),
+        "no watchdog PLC downloaded: {plc:?}"
+    );
 
     let killed = std::time::Instant::now();
     rig.daemon.signal(libc::SIGKILL);
@@ -223,7 +237,11 @@ fn daemon_killed_with_sigkill() {
         assert_eq!(c.ok("disable", json!({})).await["state"], "idle");
     });
     let scenario = Scenario {
-        name: "daemon killed (SIGKILL)",
+        name: if settings.cyclic_mode == "dpram" {
+            "daemon killed (SIGKILL, dpram)"
+        } else {
+            "daemon killed (SIGKILL)"
+        },
         inject: "kill -KILL <daemon>",
         causes: &[],
         axis: None,
