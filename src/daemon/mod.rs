@@ -3,6 +3,7 @@
 //! and snapshot (`core`), the wiring of a running gateway (`assembly`), and
 //! the opt-in record of every cycle (`record`).
 
+pub mod approach;
 pub mod assembly;
 pub mod core;
 pub mod cycle;
