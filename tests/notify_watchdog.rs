@@ -111,7 +111,11 @@ fn ready_status_and_watchdog_follow_the_loop() {
 
     // Stall the loop: after at most one interval in flight, the pings stop.
     stall.store(true, Ordering::Release);
-    std::thread::sleep(Duration::from_millis(60));
+    std::thread::sleep(Duration::from_millis(100));
+    // A ping for beats made before the stall may have been sent (a tick
+    // late under load) and queued during the sleep: it is not one of the
+    // stalled loop's.
+    drain(&socket, Duration::from_millis(5));
     let beats = ends.shared.heartbeat();
     let stalled = drain(&socket, Duration::from_millis(300));
     assert_eq!(ends.shared.heartbeat(), beats, "the loop is really stalled");
