@@ -572,11 +572,12 @@ async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
         session.config.rt.rate_hz,
         mode_name(session.config.umac.cyclic_mode)
     );
+    let dip_s = session.trajectory_duration;
     let result = drive(&session).await;
     let timing = session.timing().await;
     session.shutdown().await;
     let (records, faults, final_state) = result?;
-    let run = trajectory_run(&records, 0, f64::INFINITY);
+    let run = trajectory_run(&records, 0, dip_s);
     let missing_samples = missing_cycles(run);
     let trace = DemoTrace::from_records(run);
     let timing = timing?;
