@@ -4,7 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use hcm_gateway::config::{Config, ConfigError, ControllerKind, CyclicMode, Gains};
+use hcm_gateway::config::{Config, ConfigError, ControllerKind, CyclicMode};
+use hcm_gateway::control::settings::{gains_from_json, gains_to_json};
 
 fn shipped() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml")
@@ -31,9 +32,14 @@ fn shipped_config_is_valid_and_has_the_papers_gains() {
     assert_eq!(c.axes.len(), 8);
     assert_eq!(c.axes[6].mvar_base(), 700);
     assert_eq!(c.controller.kind, ControllerKind::AbsmcNdo);
-    assert_eq!(c.controller.absmc_ndo.p2[4], 400.0);
-    assert_eq!(c.controller.bc.c3[0], 15.0);
-    assert_eq!(c.controller.absmc.h[5], 3.0);
+    assert_eq!(c.controller.absmc_ndo.observer.p2.0[4], 400.0);
+    assert_eq!(c.controller.bc.c3.0[0], 15.0);
+    assert_eq!(c.controller.absmc.h.0[5], 3.0);
+    // The file spells out the defaults: the same as leaving [controller] out.
+    assert_eq!(
+        c.controller,
+        hcm_gateway::config::ControllerSettings::default()
+    );
     assert_eq!(
         c.operator.socket_path,
         Path::new("/run/hcm-gateway/hcm-gateway.sock")
@@ -74,8 +80,8 @@ fn every_broken_rule_is_reported_at_once() {
         .replace("lambda = 5.0\nc1 = [4.8", "lambda = 0.0\nc1 = [4.8")
         .replace("c3 = [15.0, 15.0", "c3 = [-15.0, 15.0")
         .replace(
-            "voltage_clamp = 10.0\nclamp_time_limit_ms = 500\n\n[[axes]]\nname = \"phi2\"",
-            "voltage_clamp = 12.0\nclamp_time_limit_ms = 500\n\n[[axes]]\nname = \"phi2\"",
+            "voltage_clamp = 10.0\nclamp_time_limit_ms = 500\napproach_speed = 0.375\napproach_acceleration = 0.75\n\n[[axes]]\nname = \"phi2\"",
+            "voltage_clamp = 12.0\nclamp_time_limit_ms = 500\napproach_speed = 0.375\napproach_acceleration = 0.75\n\n[[axes]]\nname = \"phi2\"",
         )
         .replace("address = \"127.0.0.1:1025\"", "address = \"localhost\"")
         .replace("max_clients = 16", "max_clients = 0")
@@ -93,7 +99,7 @@ fn every_broken_rule_is_reported_at_once() {
         "axes[1].channel",
         "axes[1].mvar_base",
         "axes[0].max_speed",
-        "controller.absmc_ndo.lambda",
+        "controller.absmc_ndo.sliding.lambda",
         "controller.bc.c3[0]",
         "axes[4].voltage_clamp",
         "umac.address",
@@ -162,15 +168,15 @@ fn unreadable_file_is_named() {
 fn gains_from_json_are_validated_and_round_trip() {
     let c = Config::load(&shipped()).unwrap();
     let g = c.controller.gains(ControllerKind::Absmc);
-    let back = Gains::from_json(ControllerKind::Absmc, g.to_json()).unwrap();
+    let back = gains_from_json(ControllerKind::Absmc, gains_to_json(&g)).unwrap();
     assert_eq!(back, g);
-    let mut bad = g.to_json();
+    let mut bad = gains_to_json(&g);
     bad["k"][2] = serde_json::json!(0.0);
-    let e = Gains::from_json(ControllerKind::Absmc, bad).unwrap_err();
+    let e = gains_from_json(ControllerKind::Absmc, bad).unwrap_err();
     assert!(e.contains("key `k[2]`"), "{e}");
-    let mut unknown = g.to_json();
+    let mut unknown = gains_to_json(&g);
     unknown["p9"] = serde_json::json!(1.0);
-    let e = Gains::from_json(ControllerKind::Absmc, unknown).unwrap_err();
+    let e = gains_from_json(ControllerKind::Absmc, unknown).unwrap_err();
     assert!(e.contains("unknown field `p9`"), "{e}");
 }
 
@@ -202,5 +208,255 @@ fn check_config_subcommand_exit_codes() {
     assert!(
         err.contains("key `rt.priority`: must be in 1..=99, got 0"),
         "{err}"
+    );
+}
+
+/// The control options `simulate` exposes are settable under [controller],
+/// validated with the key named, and reach the controllers the daemon builds.
+#[test]
+fn controller_options_are_configured_validated_and_applied() {
+    use hcm_gateway::control::{Adaptation, AlphaDot, AxisControllers, ResistiveTerm, Switching};
+    let text = shipped_text()
+        .replace("kind = \"absmc-ndo\"", "kind = \"absmc\"")
+        .replace("resistive_term = \"damped\"", "resistive_term = \"paper\"")
+        .replace(
+            "alpha_dot = { kind = \"model\", step = 1e-5 }",
+            "alpha_dot = { kind = \"command-filter\", bandwidth = 300.0, damping = 0.9 }",
+        )
+        .replace(
+            "h = [5.0, 5.0, 5.0, 5.0, 3.0, 3.0]\ndelta_initial = 0.0\nswitching = { kind = \"sign\" }\nadaptation = { kind = \"paper\" }",
+            "h = [5.0, 5.0, 5.0, 5.0, 3.0, 3.0]\ndelta_initial = 15.0\nswitching = { kind = \"saturation\", width = 0.05 }\nadaptation = { kind = \"projection\", max = 40.0 }",
+        );
+    let c = Config::parse(&text, Path::new("t.toml")).unwrap();
+    assert_eq!(c.controller.kind, ControllerKind::Absmc);
+    let hcm = hcm_model::HcmConfig::shipped();
+    let built = AxisControllers::from_settings(
+        &c.controller,
+        hcm_model::HcmDynamics::from_config(&hcm),
+        [
+            hcm_model::TravelAxis::from_config(&hcm, 0),
+            hcm_model::TravelAxis::from_config(&hcm, 1),
+        ],
+        hcm.drive.voltage_limit,
+    )
+    .unwrap();
+    let config = built.hcm.config();
+    assert_eq!(config.resistive_term, ResistiveTerm::Paper);
+    assert!(matches!(config.alpha_dot, AlphaDot::CommandFilter { .. }));
+    let hcm_gateway::control::ControllerGains::Absmc(g) = config.gains else {
+        panic!("{:?}", config.gains)
+    };
+    assert_eq!(g.switching, Switching::Saturation { width: 0.05 });
+    assert_eq!(g.adaptation, Adaptation::Projection { max: 40.0 });
+    assert_eq!(g.delta_initial, 15.0);
+    let travel = built.travel[1].config();
+    assert_eq!(travel.resistive_term, ResistiveTerm::Paper);
+    assert_eq!(travel.gains.name(), "absmc");
+
+    // Broken options are named with their key; all at once.
+    let bad = text
+        .replace("width = 0.05", "width = -0.05")
+        .replace("bandwidth = 300.0", "bandwidth = 0.0")
+        .replace(
+            "p2 = [600.0, 600.0, 600.0, 600.0, 400.0, 400.0]",
+            "p2 = [600.0, 600.0, 600.0, 600.0, 400.0, -4.0]",
+        );
+    let e = error_of(&bad);
+    for want in [
+        "key `controller.absmc.switching.width`: must be a finite number > 0, got -0.05",
+        "key `controller.alpha_dot.bandwidth`: must be a finite number > 0, got 0",
+        "key `controller.absmc_ndo.observer.p2[5]`: gain must be a finite number > 0, got -4",
+    ] {
+        assert!(e.contains(want), "missing {want:?} in {e}");
+    }
+    let e = error_of(&text.replace("resistive_term = \"paper\"", "resistive_term = \"ohmic\""));
+    assert!(e.contains("key `controller.resistive_term`"), "{e}");
+    assert!(e.contains("unknown variant `ohmic`"), "{e}");
+    let e = error_of(&text.replace(
+        "kind = \"projection\", max",
+        "kind = \"projection\", maximum",
+    ));
+    assert!(e.contains("key `controller.absmc.adaptation`"), "{e}");
+    // Without a [controller] section: today's behaviour, the paper's gains.
+    let start = shipped_text().find("[controller]").unwrap();
+    let end = shipped_text().find("# The eight drives").unwrap();
+    let mut without = shipped_text();
+    without.replace_range(start..end, "");
+    let c = Config::parse(&without, Path::new("t.toml")).unwrap();
+    assert_eq!(
+        c.controller,
+        hcm_gateway::config::ControllerSettings::default()
+    );
+}
+
+/// The encoder scaling is the mechanism's unless an axis says otherwise, and
+/// an explicit value that disagrees with the mechanism is refused.
+#[test]
+fn encoder_scaling_comes_from_the_mechanism_and_is_checked() {
+    let c = Config::load(&shipped()).unwrap();
+    assert!(c.axes.iter().all(|a| a.counts_per_unit.is_none()));
+    let want = [
+        13_107_200.0,
+        13_107_200.0,
+        13_107_200.0,
+        13_107_200.0,
+        417_215.13,
+        417_215.13,
+        6_953_585.57,
+        6_953_585.57,
+    ];
+    for (axis, want) in want.iter().enumerate() {
+        let got = c.counts_per_unit(axis);
+        assert!((got - want).abs() < 0.1, "axis {axis}: {got} vs {want}");
+    }
+    // A hand-written value that agrees (to its rounding), either direction.
+    let explicit = |text: &str, axis: &str, counts: &str| {
+        text.replacen(
+            &format!("name = \"{axis}\"\n"),
+            &format!("name = \"{axis}\"\ncounts_per_unit = {counts}\n"),
+            1,
+        )
+    };
+    let ok = explicit(&shipped_text(), "phi1", "417215.1");
+    let ok = explicit(&ok, "l2", "-13107200.0");
+    let c = Config::parse(&ok, Path::new("t.toml")).unwrap();
+    assert_eq!(c.counts_per_unit(4), 417215.1);
+    assert_eq!(c.counts_per_unit(1), -13107200.0);
+    // One that does not.
+    let e = error_of(&explicit(&shipped_text(), "travel2", "6900000.0"));
+    assert!(e.contains("key `axes[7].counts_per_unit`: 6900000 counts per unit disagrees with the mechanism (the shipped config/hcm.toml: motors.travel.encoder_counts_per_rev 131072 × motors.travel.n 333.3"), "{e}");
+    assert!(e.contains("leave counts_per_unit out"), "{e}");
+    let e = error_of(&explicit(&shipped_text(), "l1", "0.0"));
+    assert!(
+        e.contains("key `axes[0].counts_per_unit`: must be a finite, non-zero number, got 0"),
+        "{e}"
+    );
+}
+
+/// `[model] mechanism` names the machine's parameter file, relative to the
+/// configuration; it is read and validated, and the scaling follows it.
+#[test]
+fn the_mechanism_file_is_loaded_relative_to_the_configuration() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("trajectory-dip.toml"), "").unwrap();
+    let gw = dir.path().join("gw.toml");
+    let with_mechanism = |text: &str, file: &str| {
+        text.replace(
+            "# mechanism = \"hcm.toml\"",
+            &format!("mechanism = \"{file}\""),
+        )
+    };
+    let hcm =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm.toml"))
+            .unwrap();
+    // A machine whose slider encoders have 16 bits instead of 17.
+    let machine = hcm.replacen(
+        "encoder_counts_per_rev = 131072     # 17-bit motor encoder (added)",
+        "encoder_counts_per_rev = 65536",
+        1,
+    );
+    assert_ne!(machine, hcm);
+    std::fs::create_dir(dir.path().join("machine")).unwrap();
+    std::fs::write(dir.path().join("machine/hcm.toml"), &machine).unwrap();
+    std::fs::write(&gw, with_mechanism(&shipped_text(), "machine/hcm.toml")).unwrap();
+    let c = Config::load(&gw).unwrap();
+    assert_eq!(
+        c.model.mechanism.as_deref(),
+        Some(dir.path().join("machine/hcm.toml").as_path())
+    );
+    assert_eq!(c.mechanism().motors.slider.encoder_counts_per_rev, 65536.0);
+    assert!((c.counts_per_unit(0) - 6_553_600.0).abs() < 1e-6);
+    assert!((c.counts_per_unit(4) - 417_215.13).abs() < 0.1);
+
+    // The shipped scaling now disagrees, and the error names the file.
+    let text = with_mechanism(&shipped_text(), "machine/hcm.toml").replacen(
+        "name = \"l3\"\n",
+        "name = \"l3\"\ncounts_per_unit = 13107200.0\n",
+        1,
+    );
+    std::fs::write(&gw, text).unwrap();
+    let e = Config::load(&gw).unwrap_err().to_string();
+    assert!(
+        e.contains("key `axes[2].counts_per_unit`: 13107200 counts per unit disagrees"),
+        "{e}"
+    );
+    assert!(
+        e.contains("machine/hcm.toml: motors.slider.encoder_counts_per_rev 65536"),
+        "{e}"
+    );
+
+    // A missing file, and an invalid one (its own file and key named).
+    std::fs::write(&gw, with_mechanism(&shipped_text(), "nope.toml")).unwrap();
+    let e = Config::load(&gw).unwrap_err().to_string();
+    assert!(e.contains("key `model.mechanism`: file"), "{e}");
+    assert!(e.contains("nope.toml does not exist"), "{e}");
+    let broken = hcm.replacen("kt = 0.562", "kt = -0.562", 1);
+    std::fs::write(dir.path().join("broken.toml"), broken).unwrap();
+    std::fs::write(&gw, with_mechanism(&shipped_text(), "broken.toml")).unwrap();
+    let e = Config::load(&gw).unwrap_err().to_string();
+    assert!(
+        e.starts_with(&format!("{}: 1 invalid setting(s)", gw.display())),
+        "{e}"
+    );
+    assert!(
+        e.contains("key `model.mechanism`: invalid mechanism: "),
+        "{e}"
+    );
+    assert!(e.contains("broken.toml: key `motors.slider.kt`"), "{e}");
+    let unknown = with_mechanism(&shipped_text(), "hcm.toml").replacen(
+        "\n[model]\n",
+        "\n[model]\nmechanisms = 1\n",
+        1,
+    );
+    let e = error_of(&unknown);
+    assert!(e.contains("key `model.mechanisms`: unknown field"), "{e}");
+    // Text parsed without the file system cannot stand in for the file.
+    let e = error_of(&with_mechanism(&shipped_text(), "machine/hcm.toml"));
+    assert!(
+        e.contains("key `model.mechanism`: the mechanism file was not read"),
+        "{e}"
+    );
+
+    // check-config reports it the same way.
+    let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+        .arg("check-config")
+        .arg(&gw)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("broken.toml: key `motors.slider.kt`"), "{err}");
+}
+
+/// The approach limits default from max_speed and are range-checked.
+#[test]
+fn approach_limits_default_and_are_checked() {
+    let c = Config::load(&shipped()).unwrap();
+    assert_eq!(c.axes[0].approach_speed(), 0.05);
+    assert_eq!(c.axes[4].approach_acceleration(), 0.75);
+    let text = shipped_text()
+        .replacen("approach_speed = 0.05\n", "", 1)
+        .replacen("approach_acceleration = 0.1\n", "", 1);
+    let c = Config::parse(&text, Path::new("t.toml")).unwrap();
+    assert_eq!(c.axes[0].approach_speed, None);
+    assert_eq!(c.axes[0].approach_speed(), 0.2 / 4.0);
+    assert_eq!(c.axes[0].approach_acceleration(), 0.1);
+    let bad = shipped_text()
+        .replacen("approach_speed = 0.05", "approach_speed = 0.3", 1)
+        .replacen(
+            "approach_acceleration = 0.25",
+            "approach_acceleration = -1.0",
+            1,
+        );
+    let e = error_of(&bad);
+    assert!(
+        e.contains(
+            "key `axes[0].approach_speed`: must be > 0 and at most max_speed (0.2), got 0.3"
+        ),
+        "{e}"
+    );
+    assert!(
+        e.contains("key `axes[6].approach_acceleration`: must be a finite number > 0, got -1"),
+        "{e}"
     );
 }

@@ -7,16 +7,18 @@ use serde_json::{Map, Value};
 
 use super::core::Call;
 use super::rpc::{RpcError, METHOD_NOT_FOUND};
-use crate::config::{ControllerKind, Gains};
+use crate::config::ControllerKind;
+use crate::control::settings::gains_from_json;
 
 /// Longest raw command passed to the UMAC (its command line buffer).
 pub const MAX_PMAC_COMMAND: usize = 255;
 
 /// Every method the socket answers, for `METHOD_NOT_FOUND` messages and docs.
-pub const METHODS: [&str; 15] = [
+pub const METHODS: [&str; 16] = [
     "status",
     "enable",
     "disable",
+    "approach",
     "run",
     "stop",
     "estop",
@@ -132,6 +134,10 @@ pub fn parse(method: &str, p: Map<String, Value>) -> Result<Method, RpcError> {
             let RunParams { trajectory } = params(method, p)?;
             Ok(Method::Core(Call::Run { trajectory }))
         }
+        "approach" => {
+            let RunParams { trajectory } = params(method, p)?;
+            Ok(Method::Core(Call::Approach { trajectory }))
+        }
         "controller.set" => {
             let ControllerParams { controller } = params(method, p)?;
             Ok(Method::Core(Call::ControllerSet { controller }))
@@ -142,7 +148,7 @@ pub fn parse(method: &str, p: Map<String, Value>) -> Result<Method, RpcError> {
         }
         "gains.set" => {
             let GainsSetParams { controller, gains } = params(method, p)?;
-            let gains = Gains::from_json(controller, gains).map_err(|e| {
+            let gains = gains_from_json(controller, gains).map_err(|e| {
                 RpcError::invalid_params(format!("invalid gains for {controller}: {e}"))
             })?;
             Ok(Method::Core(Call::GainsSet {
