@@ -40,6 +40,7 @@ fn paper_over_the_wire_agrees_with_simulate_for_both_cases_and_all_laws() {
             counts < 0.5,
             "{name}: encoder {counts} counts off the plant"
         );
+        assert_eq!(run["output_latency_periods"], 0, "{name}: outputs delayed");
         let volts = run["voltage_mismatch_v"].as_f64().unwrap();
         assert!(
             volts < 1e-9,

@@ -26,7 +26,7 @@ use sim_umac::machine::PlantRecord;
 
 use super::demo::{DemoError, DemoSession, SessionOptions};
 use super::simulate::{CaseArg, LawArg};
-use crate::config::{ControllerKind, Timing};
+use crate::config::{ControllerKind, CyclicMode, Timing};
 use crate::control::gains::Law;
 use crate::daemon::record::{missing_cycles, rms, rmse, trajectory_run};
 use crate::daemon::LoopRecord;
@@ -56,6 +56,27 @@ pub struct PaperArgs {
     /// Do not write the figures.
     #[arg(long)]
     pub no_figures: bool,
+    /// The cyclic exchange (default: the shipped configuration's).
+    #[arg(long, value_enum)]
+    pub cyclic_mode: Option<ModeArg>,
+}
+
+/// `umac.cyclic_mode` on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    /// One GETRESPONSE per cycle.
+    Ascii,
+    /// SETMEM/GETMEM of DPRAM blocks moved by a PLC.
+    Dpram,
+}
+
+impl From<ModeArg> for CyclicMode {
+    fn from(m: ModeArg) -> Self {
+        match m {
+            ModeArg::Ascii => CyclicMode::Ascii,
+            ModeArg::Dpram => CyclicMode::Dpram,
+        }
+    }
 }
 
 /// Why `paper` could not finish.
@@ -117,9 +138,14 @@ pub struct PaperRun {
     /// Largest difference between the gateway's and the plant's encoder
     /// positions over the run (counts; 0 when the wire is exact).
     pub position_mismatch_counts: f64,
-    /// Largest difference between the voltage the gateway commanded in a
-    /// cycle and the one the plant was driven with over the next period
-    /// (motor volts; 0 when the wire is exact).
+    /// Whole periods between the period right after a cycle's feedback
+    /// and the one over which the plant held that cycle's voltage (0: no
+    /// delay, as offline; dpram: 1, PLC 0 copies the outputs after the
+    /// servo cycle's plant step).
+    pub output_latency_periods: usize,
+    /// Largest difference between the voltage the gateway commanded and the
+    /// one the plant was driven with at that latency (motor volts; 0 when
+    /// the wire is exact).
     pub voltage_mismatch_v: f64,
     /// Loop overruns during the run (lockstep: should be 0).
     pub overruns: u64,
@@ -133,6 +159,8 @@ pub struct PaperRun {
 #[derive(Debug, Clone)]
 pub struct PaperReport {
     pub rate_hz: u32,
+    /// `ascii` or `dpram`.
+    pub cyclic_mode: &'static str,
     pub duration: f64,
     pub runs: Vec<PaperRun>,
     pub files: Vec<PathBuf>,
@@ -208,7 +236,8 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
     let mut runs = Vec::new();
     for &case in &cases {
         for &law in &laws {
-            let wire = runtime.block_on(run_over_the_wire(case, law, args.duration, &hcm))?;
+            let mode = args.cyclic_mode.map(CyclicMode::from);
+            let wire = runtime.block_on(run_over_the_wire(case, law, args.duration, mode, &hcm))?;
             let offline = simulate::run(
                 &hcm,
                 &trajectory,
@@ -251,9 +280,13 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
             }
         }
     }
-    let rate_hz = super::demo::embedded_config()?.rt.rate_hz;
+    let shipped = super::demo::embedded_config()?;
+    let mode = args
+        .cyclic_mode
+        .map_or(shipped.umac.cyclic_mode, CyclicMode::from);
     Ok(PaperReport {
-        rate_hz,
+        rate_hz: shipped.rt.rate_hz,
+        cyclic_mode: super::demo::mode_name(mode),
         duration,
         runs,
         files,
@@ -266,6 +299,7 @@ async fn run_over_the_wire(
     case: Case,
     law: Law,
     duration: Option<f64>,
+    cyclic_mode: Option<CyclicMode>,
     hcm: &HcmConfig,
 ) -> Result<PaperRun, PaperError> {
     let failed = |reason: String| PaperError::Run {
@@ -284,6 +318,7 @@ async fn run_over_the_wire(
         record: true,
         lead_in: Some(LEAD_IN_S),
         following_error_scale: Some(FOLLOWING_ERROR_SCALE),
+        cyclic_mode,
         ..SessionOptions::default()
     };
     let session = DemoSession::start(&options)?;
@@ -324,7 +359,10 @@ async fn run_over_the_wire(
         )));
     }
     let truth = &plant[lead..lead + run.len()];
-    let voltage_mismatch_v = voltage_mismatch(run, &plant[lead..], hcm);
+    let (output_latency_periods, voltage_mismatch_v) = (0..MAX_LATENCY)
+        .map(|k| (k, voltage_mismatch(run, &plant[lead..], hcm, k)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or((0, f64::INFINITY));
     let wire = rmse(run);
     let wire_true = rms(run
         .iter()
@@ -357,6 +395,7 @@ async fn run_over_the_wire(
         offline_split: None,
         plant_lead_cycles: lead,
         position_mismatch_counts: mismatch,
+        output_latency_periods,
         voltage_mismatch_v,
         overruns,
         wall_s,
@@ -479,14 +518,23 @@ fn align(
     (lead, mismatch(lead, 1))
 }
 
+/// Output latencies searched (periods).
+const MAX_LATENCY: usize = 4;
+
 /// The largest difference between what the gateway commanded in cycle j
 /// (through its DAC scaling) and the voltage the plant held over the
-/// period after it (plant entry j + 1), motor volts.
-fn voltage_mismatch(run: &[LoopRecord], plant: &[PlantRecord], hcm: &HcmConfig) -> f64 {
+/// period `latency` periods after it (plant entry j + 1 + latency), motor
+/// volts.
+fn voltage_mismatch(
+    run: &[LoopRecord],
+    plant: &[PlantRecord],
+    hcm: &HcmConfig,
+    latency: usize,
+) -> f64 {
     let volts_per_count = hcm.drive.dac_full_scale_volts * hcm.drive.amplifier_gain / 32767.0;
     let limit = hcm.drive.voltage_limit;
     let mut worst = 0.0f64;
-    for (r, p) in run.iter().zip(plant.iter().skip(1)) {
+    for (r, p) in run.iter().zip(plant.iter().skip(1 + latency)) {
         for a in 0..AXES {
             let commanded =
                 (f64::from(dac_from_volts(r.voltage[a])) * volts_per_count).clamp(-limit, limit);
@@ -602,6 +650,7 @@ impl PaperReport {
                     "ratio": per_axis(&ratio(&r.wire, &r.offline)),
                     "plant_lead_cycles": r.plant_lead_cycles,
                     "position_mismatch_counts": r.position_mismatch_counts,
+                    "output_latency_periods": r.output_latency_periods,
                     "voltage_mismatch_v": r.voltage_mismatch_v,
                     "overruns": r.overruns,
                     "wall_s": r.wall_s,
@@ -621,6 +670,7 @@ impl PaperReport {
         json!({
             "rate_hz": self.rate_hz,
             "timing": "lockstep",
+            "cyclic_mode": self.cyclic_mode,
             "duration_s": self.duration,
             "rmse": nest(&|r| r.wire),
             "offline_rmse": nest(&|r| r.offline),
@@ -643,8 +693,8 @@ impl std::fmt::Display for PaperReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "hcm-gateway paper: over the PMAC Ethernet link to sim-umac (lockstep, {} Hz), {:.1} s dip",
-            self.rate_hz, self.duration
+            "hcm-gateway paper: over the PMAC Ethernet link to sim-umac ({} mode, lockstep, {} Hz), {:.1} s dip",
+            self.cyclic_mode, self.rate_hz, self.duration
         )?;
         writeln!(
             f,
@@ -717,13 +767,15 @@ impl std::fmt::Display for PaperReport {
             writeln!(
                 f,
                 "case {} {:<9}: {} cycles, plant restarted {} cycles before the dip, \
-                 wire vs plant encoder ≤ {:.1} counts and voltage ≤ {:.1e} V, {} overruns, {:.1} s wall",
+                 wire vs plant encoder ≤ {:.1} counts and voltage ≤ {:.1e} V \
+                 ({} periods output latency), {} overruns, {:.1} s wall",
                 r.case.number(),
                 r.law.display_name(),
                 r.cycles,
                 r.plant_lead_cycles,
                 r.position_mismatch_counts,
                 r.voltage_mismatch_v,
+                r.output_latency_periods,
                 r.overruns,
                 r.wall_s
             )?;
