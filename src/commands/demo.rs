@@ -256,7 +256,7 @@ impl DemoSession {
                 .map_err(|e| e.to_string())
         });
         let gateway_options = GatewayOptions {
-            // 16 s of cycles at 1 kHz: the recorder drains every 0.5 ms.
+            // 16 s of cycles at 1 kHz: the recorder drains every 2 ms.
             record_capacity: options.record.then_some(1 << 14),
         };
         let gateway =

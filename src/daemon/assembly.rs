@@ -39,7 +39,7 @@ pub struct Gateway {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct GatewayOptions {
     /// Record every cycle (`Gateway::recorder`) through a ring of this many
-    /// records (the recorder drains it every 0.5 ms).
+    /// records (the recorder drains it every 2 ms).
     pub record_capacity: Option<usize>,
 }
 

@@ -76,7 +76,7 @@ pub struct Recorder {
 }
 
 /// How often the drain thread empties the ring.
-const DRAIN_EVERY: Duration = Duration::from_micros(500);
+const DRAIN_EVERY: Duration = Duration::from_millis(2);
 
 fn lock(m: &Mutex<Vec<LoopRecord>>) -> MutexGuard<'_, Vec<LoopRecord>> {
     m.lock().unwrap_or_else(|e| e.into_inner())
