@@ -3,6 +3,9 @@
 //! that the over-the-wire run really tracked (RMSE bounded, loop cycled,
 //! trace and figures written).
 
+#[path = "support/figure_files.rs"]
+mod figure_files;
+
 use std::process::Command;
 
 use serde_json::Value;
@@ -46,13 +49,11 @@ fn demo_runs_a_short_dip_against_its_own_sim_umac_and_prints_json() {
     assert!(summary["samples"].as_u64().unwrap() > 300, "{summary}");
     let csv = std::fs::read_to_string(dir.path().join("demo-trace.csv")).unwrap();
     assert!(csv.starts_with("t,q_l1,"), "{}", &csv[..40.min(csv.len())]);
-    for figure in ["tracking-error", "voltage", "overview"] {
-        for ext in ["png", "svg"] {
-            let path = dir.path().join(format!("demo-{figure}.{ext}"));
-            let len = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-            assert!(len > 1000, "{} missing or empty", path.display());
-        }
-    }
+    figure_files::assert_written(
+        dir.path(),
+        "demo",
+        &["tracking-error", "voltage", "overview"],
+    );
 }
 
 #[test]

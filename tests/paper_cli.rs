@@ -9,6 +9,9 @@
 //! delayed write, a misread encoder, a wrong scaling, a missed cycle, a plant
 //! not made the case's) fails one of these.
 
+#[path = "support/figure_files.rs"]
+mod figure_files;
+
 use std::process::Command;
 
 use serde_json::Value;
@@ -86,20 +89,15 @@ fn paper_over_the_wire_agrees_with_simulate_for_both_cases_and_all_laws() {
         .find(|r| r["case"] == 2 && r["controller"] == "absmc")
         .unwrap();
     assert_eq!(absmc2["paper_rmse"]["l1"], 27.1e-5);
-    for case in [1, 2] {
-        for figure in [
+    for case in ["case1", "case2"] {
+        let figures = [
             "tracking-error",
             "voltage",
             "joint-disturbance",
             "motor-disturbance",
             "overview",
-        ] {
-            for ext in ["png", "svg"] {
-                let path = dir.path().join(format!("case{case}-{figure}.{ext}"));
-                let len = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-                assert!(len > 1000, "{} missing or empty", path.display());
-            }
-        }
+        ];
+        figure_files::assert_written(dir.path(), case, &figures);
     }
 }
 
