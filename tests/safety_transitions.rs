@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use hcm_gateway::config::AXES;
+use hcm_gateway::config::{AxisKind, AXES};
 use hcm_gateway::safety::{
     Action, AxisLimits, AxisSet, Event, FaultCause, Feedback, LimitSide, Outputs, Refusal, Safety,
     SafetyParams, State, StopKind,
@@ -18,12 +18,16 @@ fn params() -> SafetyParams {
             following_error_limit: 0.005,
             voltage_clamp: 10.0,
             clamp_time_limit: Duration::from_millis(50),
+            count: 1e-6,
+            stall_voltage: 4.0,
         }; AXES],
         period: MS,
         stop_ramp: Duration::from_millis(100),
         overrun_streak_limit: 5,
         missed_cycle_limit: 3,
         encoder_jump_factor: 3.0,
+        coupled: SafetyParams::couplings(&AxisKind::LAYOUT),
+        stall_time: Duration::from_millis(20),
     }
 }
 
@@ -215,7 +219,14 @@ fn limit_switch_cuts_that_axis_at_once_and_ramps_the_others() {
     let mut volts = [3.0; AXES];
     v.apply(&mut volts);
     assert_eq!(volts[2], 0.0, "the tripped axis is zero in the same cycle");
-    assert_eq!(volts[1], 3.0);
+    for coupled in [0, 1, 3] {
+        assert_eq!(volts[coupled], 0.0, "slider {coupled} brakes with slider 2");
+    }
+    assert_eq!(
+        &volts[4..],
+        &[3.0; 4],
+        "wheels and travel ramp under control"
+    );
     assert_eq!(cause.to_string(), "axis 3: + limit switch tripped");
     let minus = FaultCause::LimitSwitch {
         axis: 0,
@@ -316,11 +327,9 @@ fn encoder_jump_beyond_physical_speed_is_an_immediate_stop() {
         "{v:?}"
     );
     assert_eq!(v.action, Action::Off);
-    assert!(s
-        .fault()
-        .unwrap()
-        .to_string()
-        .starts_with("axis 8: encoder jumped 0.000700 in one cycle, more than the physical speed allows (0.000600)"));
+    assert!(s.fault().unwrap().to_string().starts_with(
+        "axis 8: encoder jumped 0.000700 in 1.0 ms, more than the physical speed allows (0.000600)"
+    ));
 }
 
 #[test]
@@ -411,7 +420,12 @@ fn voltage_held_at_its_clamp_too_long() {
         t += MS;
         // Leaving the clamp once restarts the timer.
         out.voltage[3] = if cycle == 20 { -9.0 } else { -10.0 };
-        let v = s.check(&Feedback::default(), &out, t);
+        // The axis moves (a count every 10 ms): a clamped output on an
+        // axis that does not move at all is effort without motion first.
+        let mut fb = Feedback::default();
+        fb.position[3] = -f64::from(cycle / 10) * 1e-6;
+        out.desired[3] = fb.position[3];
+        let v = s.check(&fb, &out, t);
         if v.raised.is_some() {
             raised = v.raised.map(|c| (c, cycle));
             break;
@@ -475,6 +489,7 @@ fn every_fault_cause_has_a_code_and_reason() {
             axis: 0,
             step: 1.0,
             max: 0.5,
+            elapsed: MS,
         },
         FaultCause::AmplifierFault { axis: 0 },
         FaultCause::LinkMissedCycles {
@@ -490,6 +505,12 @@ fn every_fault_cause_has_a_code_and_reason() {
             axis: 0,
             held: MS,
             limit: MS,
+        },
+        FaultCause::EffortWithoutMotion {
+            axis: 6,
+            voltage: 9.5,
+            threshold: 4.0,
+            held: Duration::from_millis(20),
         },
         FaultCause::EmergencyStop,
     ];
@@ -509,12 +530,220 @@ fn guards_for_controller_gains_and_passthrough() {
     assert!(idle.may_change_gains().is_ok());
     assert!(idle.may_passthrough().is_ok());
     let enabled = in_state(State::Enabled);
-    assert_eq!(enabled.may_change_controller(), Err(Refusal::InMotion));
+    assert_eq!(enabled.may_change_controller(), Err(Refusal::AmplifiersOn));
     assert!(enabled.may_change_gains().is_ok());
-    assert_eq!(enabled.may_passthrough(), Err(Refusal::InMotion));
+    assert_eq!(enabled.may_passthrough(), Err(Refusal::AmplifiersOn));
     let running = in_state(State::Running);
     assert_eq!(running.may_change_gains(), Err(Refusal::InMotion));
     let disc = in_state(State::Disconnected);
     assert_eq!(disc.may_passthrough(), Err(Refusal::NotConnected));
     let _ = AxisSet::ALL;
+}
+
+/// `pmac.command` is allowed only while idle; every other state refuses it
+/// with the reason that is true there and names the request that helps
+/// (before the fix Enabled said "a trajectory is running or stopping").
+#[test]
+fn passthrough_refusal_reasons_in_every_state() {
+    for state in State::ALL {
+        let refusal = in_state(state).may_passthrough().err();
+        let text = refusal.map(|r| r.to_string()).unwrap_or_default();
+        match state {
+            State::Idle => assert_eq!(refusal, None),
+            State::Disconnected => {
+                assert_eq!(refusal, Some(Refusal::NotConnected));
+                assert_eq!(text, "not connected to the UMAC");
+            }
+            State::Enabled => {
+                assert_eq!(refusal, Some(Refusal::AmplifiersOn));
+                assert!(text.contains("amplifiers are enabled"), "{text}");
+                assert!(text.contains("send `disable` first"), "{text}");
+                assert!(!text.contains("trajectory"), "{text}");
+            }
+            State::Running | State::Stopping => {
+                assert_eq!(refusal, Some(Refusal::InMotion));
+                assert!(
+                    text.contains("a trajectory is running or stopping"),
+                    "{text}"
+                );
+                assert!(text.contains("`stop`"), "{text}");
+            }
+            State::Fault => {
+                assert!(matches!(
+                    refusal,
+                    Some(Refusal::Faulted(FaultCause::EmergencyStop))
+                ));
+                assert!(text.contains("emergency stop"), "{text}");
+                assert!(text.contains("send `reset` first"), "{text}");
+            }
+        }
+    }
+}
+
+/// An amplifier fault on wheel φ2 (axis 6) cuts φ1 with it in the same
+/// cycle: the two wheels are joined by the tie rod's torsion, and φ1 driven
+/// on along the ramp against a braked φ2 wound the rod up (≈ 7–13 mrad),
+/// which snapped φ1 faster than its max speed at the next `enable`
+/// (`encoder_jump` at once). Sliders and travel still ramp under control.
+/// Before the fix only φ2 was zeroed and this test fails.
+#[test]
+fn an_axis_cut_by_its_own_fault_takes_its_coupled_axes_with_it() {
+    let (mut s, v) = fault_case(|fb, out| {
+        fb.amp_fault.insert(5);
+        out.voltage = [3.0; AXES];
+    });
+    assert_eq!(v.raised, Some(FaultCause::AmplifierFault { axis: 5 }));
+    assert!(matches!(v.action, Action::Ramp { .. }), "{v:?}");
+    let mut volts = [3.0; AXES];
+    v.apply(&mut volts);
+    assert_eq!(volts, [3.0, 3.0, 3.0, 3.0, 0.0, 0.0, 3.0, 3.0]);
+    // Still cut in the following cycles of the ramp, until reset.
+    let mut fb = Feedback::default();
+    fb.amp_fault.insert(5);
+    let v = s.check(&fb, &Outputs::default(), Duration::from_millis(10));
+    assert!(v.zero_axes.contains(4) && v.zero_axes.contains(5), "{v:?}");
+    assert!(
+        !v.zero_axes.contains(0) && !v.zero_axes.contains(6),
+        "{v:?}"
+    );
+    s.handle(Event::Reset, Duration::from_millis(600)).unwrap();
+    let v = s.check(
+        &Feedback::default(),
+        &Outputs::default(),
+        Duration::from_millis(601),
+    );
+    assert!(v.zero_axes.is_empty(), "{v:?}");
+    let groups = SafetyParams::couplings(&AxisKind::LAYOUT);
+    assert_eq!(groups[0], AxisSet(0b0000_1111));
+    assert_eq!(groups[5], AxisSet(0b0011_0000));
+    assert_eq!(groups[7], AxisSet(0b1100_0000));
+}
+
+/// A reply that misses its cycle's deadline is received a cycle later, but
+/// its reading was taken when the request was answered: the step to the
+/// next reading is judged against the time from the earliest the late
+/// reading can have been taken to the latest the next one can (here
+/// 2.1 ms), not against one period. Before the fix the check used the
+/// receiving cycles' times (1 ms apart) and raised a false `encoder_jump`.
+#[test]
+fn encoder_jump_uses_the_real_time_between_readings() {
+    // Axis 8 (0.2 m/s, factor 3): 0.6 mm per ms at most.
+    let ms = |m: f64| Duration::from_secs_f64(m * 1e-3);
+    let reading = |x: f64, after: f64, by: f64| {
+        let mut fb = Feedback::default();
+        fb.position[7] = x;
+        fb.read_after = ms(after);
+        fb.read_by = ms(by);
+        fb
+    };
+    let out = |x: f64| {
+        let mut o = Outputs::default();
+        o.desired[7] = x;
+        o
+    };
+    let mut s = in_state(State::Running);
+    // Cycle 0 at 0 ms: read by 0.2 ms.
+    assert!(s
+        .check(&reading(0.0, 0.0, 0.2), &out(0.0), ms(0.0))
+        .raised
+        .is_none());
+    // Cycle 1 at 1 ms: its reply misses the deadline (stale, not judged).
+    let mut missed = reading(0.0, 0.0, 0.2);
+    missed.missed_cycles = 1;
+    assert!(s.check(&missed, &out(0.0), ms(1.0)).raised.is_none());
+    // Cycle 2 at 2 ms receives cycle 1's reply: read in 1.0..2.1 ms.
+    let v = s.check(&reading(0.0005, 1.0, 2.1), &out(0.0005), ms(2.0));
+    assert!(v.raised.is_none(), "{v:?}");
+    // Cycle 3 at 3 ms, a prompt reply: 1.0 mm since the late reading,
+    // which can be 2.1 ms older (≤ 1.26 mm allowed), though the cycles
+    // that received them are 1 ms apart (0.6 mm).
+    let v = s.check(&reading(0.0015, 3.0, 3.1), &out(0.0015), ms(3.0));
+    assert!(
+        v.raised.is_none(),
+        "a late reading judged against one period: {v:?}"
+    );
+    // A real jump is still caught: 1.0 mm in at most 1.1 ms.
+    let v = s.check(&reading(0.0025, 4.0, 4.1), &out(0.0025), ms(4.0));
+    match v.raised {
+        Some(FaultCause::EncoderJump {
+            axis: 7, elapsed, ..
+        }) => {
+            assert_eq!(elapsed, ms(1.1));
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A frozen encoder: the controller pushes ever harder (here 6 V) while the
+/// reading stands still; after `stall_time` (20 ms) of at least
+/// `stall_voltage` (4 V) without a count's motion it is an immediate stop
+/// naming the axis. Before the check existed only the following error
+/// caught it, after the axis had run ≈ 261 mm.
+#[test]
+fn effort_without_motion_catches_a_frozen_encoder() {
+    let mut s = in_state(State::Running);
+    let mut t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let fb = Feedback::default();
+    let mut out = Outputs::default();
+    out.voltage[6] = 6.0;
+    let started = t + MS;
+    let raised = loop {
+        t += MS;
+        let v = s.check(&fb, &out, t);
+        if let Some(cause) = v.raised {
+            assert_eq!(v.action, Action::Off, "immediate stop");
+            break (cause, t - started);
+        }
+        assert!(t < Duration::from_millis(100), "never raised");
+    };
+    assert_eq!(raised.1, Duration::from_millis(20));
+    let cause = raised.0;
+    assert_eq!(cause.code(), "effort_without_motion");
+    assert_eq!(cause.axis(), Some(6));
+    assert_eq!(cause.stop_kind(), StopKind::Immediate);
+    assert_eq!(
+        cause.to_string(),
+        "axis 7: 6.0 V commanded for 20 ms (at least 4 V throughout) without its encoder moving a count; encoder frozen or axis blocked"
+    );
+}
+
+/// No false trip: high effort while the encoder moves (a count or more
+/// within the stall time), effort below the stall voltage while standing
+/// still (holding against gravity), and effort that dips below it.
+#[test]
+fn effort_with_motion_or_below_the_stall_voltage_is_no_fault() {
+    let mut s = in_state(State::Running);
+    let mut t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let mut fb = Feedback::default();
+    let mut out = Outputs::default();
+    for k in 0..400u32 {
+        t += MS;
+        // Axis 1 at 9 V moving one count every 10 ms (0.1 mm/s).
+        out.voltage[0] = 9.0;
+        fb.position[0] = f64::from(k / 10) * 1e-6;
+        out.desired[0] = fb.position[0];
+        // Axis 2 holding at 3.9 V, the encoder still.
+        out.voltage[1] = 3.9;
+        // Axis 3 at 8 V for 19 ms of every 20, the encoder still.
+        out.voltage[2] = if k % 20 == 19 { 0.0 } else { 8.0 };
+        let v = s.check(&fb, &out, t);
+        assert!(v.raised.is_none(), "cycle {k}: {v:?}");
+    }
+    // Cut axes are not judged: an amplifier fault's axis keeps its
+    // controller's effort while braked during the others' ramp.
+    let mut s = in_state(State::Running);
+    let mut t = quiet_cycles(&mut s, Duration::ZERO, 2);
+    let mut fb = Feedback::default();
+    fb.amp_fault.insert(6);
+    let mut out = Outputs::default();
+    out.voltage[6] = 9.0;
+    t += MS;
+    let v = s.check(&fb, &out, t);
+    assert_eq!(v.raised, Some(FaultCause::AmplifierFault { axis: 6 }));
+    for _ in 0..100 {
+        t += MS;
+        let v = s.check(&fb, &out, t);
+        assert!(!matches!(v.action, Action::Off) || t > Duration::from_millis(100));
+    }
+    assert_eq!(s.fault(), Some(FaultCause::AmplifierFault { axis: 6 }));
 }

@@ -220,6 +220,7 @@ fn axes(c: &Config, v: &mut Violations) {
         if let Some(counts) = a.counts_per_unit {
             counts_per_unit(c, i, counts, v);
         }
+        travel_within_switches(c, i, v);
         if !(a.position_min.is_finite() && a.position_max.is_finite())
             || a.position_min >= a.position_max
         {
@@ -308,10 +309,7 @@ fn counts_per_unit(c: &Config, axis: usize, counts: f64, v: &mut Violations) {
             _ => "travel",
         };
         let m = c.mechanism().axis_motor(axis);
-        let file = match &c.model.mechanism {
-            Some(f) => f.display().to_string(),
-            None => "the shipped config/hcm.toml".into(),
-        };
+        let file = mechanism_name(c);
         v.push(
             key,
             format!(
@@ -319,6 +317,42 @@ fn counts_per_unit(c: &Config, axis: usize, counts: f64, v: &mut Violations) {
                 m.encoder_counts_per_rev, m.n
             ),
         );
+    }
+}
+
+/// The configured travel must lie between the mechanism's limit switches
+/// (beyond them the machine cannot go; `approach` would aim there).
+fn travel_within_switches(c: &Config, axis: usize, v: &mut Violations) {
+    let (Some(a), false) = (c.axes.get(axis), c.mechanism_missing()) else {
+        return;
+    };
+    let limits = &c.mechanism().limits;
+    let (lower, upper) = (limits.lower[axis], limits.upper[axis]);
+    let file = mechanism_name(c);
+    if a.position_min < lower {
+        v.push(
+            format!("axes[{axis}].position_min"),
+            format!(
+                "{} is beyond the − limit switch at {lower} ({file}: limits.lower[{axis}])",
+                a.position_min
+            ),
+        );
+    }
+    if a.position_max > upper {
+        v.push(
+            format!("axes[{axis}].position_max"),
+            format!(
+                "{} is beyond the + limit switch at {upper} ({file}: limits.upper[{axis}])",
+                a.position_max
+            ),
+        );
+    }
+}
+
+fn mechanism_name(c: &Config) -> String {
+    match &c.model.mechanism {
+        Some(f) => f.display().to_string(),
+        None => "the shipped config/hcm.toml".into(),
     }
 }
 
@@ -337,6 +371,36 @@ fn safety(c: &Config, v: &mut Violations) {
             format!(
                 "must be a finite number > 1 (a multiple of max_speed), got {}",
                 s.encoder_jump_factor
+            ),
+        );
+    }
+    for kind in [AxisKind::Slider, AxisKind::Wheel, AxisKind::Travel] {
+        let volts = s.stall_voltage.of(kind);
+        let clamp = c
+            .axes
+            .iter()
+            .filter(|a| a.kind == kind)
+            .map(|a| a.voltage_clamp)
+            .fold(MAX_VOLTS, f64::min);
+        if !(volts.is_finite() && volts > 0.0 && volts <= clamp) {
+            v.push(
+                format!("safety.stall_voltage.{}", kind.name()),
+                format!(
+                    "must be a number of volts in (0, {clamp}] (above what holding and moving need, at most the {} axes' voltage_clamp), got {volts}",
+                    kind.name()
+                ),
+            );
+        }
+    }
+    let period_ms = c.period().as_secs_f64() * 1e3;
+    let shortest = (2.0 * period_ms).ceil() as u64;
+    if !(s.stall_time_ms >= shortest.max(1) && s.stall_time_ms <= 1000) {
+        v.push(
+            "safety.stall_time_ms",
+            format!(
+                "must be in {}..=1000 ms (at least two control periods of {period_ms} ms), got {}",
+                shortest.max(1),
+                s.stall_time_ms
             ),
         );
     }

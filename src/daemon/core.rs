@@ -52,7 +52,7 @@ impl LoopCore {
             acks,
             snapshot,
             trajectories: config.trajectory_names().map(String::from).collect(),
-            controller: config.controller.clone(),
+            controller: config.controller,
             next_id: 1,
             swapper: None,
         }
@@ -199,9 +199,10 @@ impl Core for LoopCore {
             Call::ControllerSet { controller } => {
                 match self.state() {
                     State::Disconnected | State::Idle => {}
+                    State::Enabled => return Err(self.refused(Refusal::AmplifiersOn)),
                     _ => return Err(self.refused(Refusal::InMotion)),
                 }
-                let mut next = self.controller.clone();
+                let mut next = self.controller;
                 next.kind = controller;
                 self.apply(next, false)?;
                 Ok(json!({ "controller": controller.name() }))
@@ -216,7 +217,7 @@ impl Core for LoopCore {
                 if matches!(self.state(), State::Running | State::Stopping) {
                     return Err(self.refused(Refusal::InMotion));
                 }
-                let mut next = self.controller.clone();
+                let mut next = self.controller;
                 next.set_gains(*gains);
                 if gains.law() == self.controller.kind {
                     self.apply(next, true)?;

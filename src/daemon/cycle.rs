@@ -225,6 +225,8 @@ pub struct GatewayCycle {
     trajectory_time: f64,
     verdict: Option<Verdict>,
     link_losses: u64,
+    /// When the cyclic request in flight was sent (cycle clock).
+    request_sent: Duration,
     /// Feedback has been read on the present link.
     fed_since_link_up: bool,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
@@ -296,6 +298,7 @@ impl GatewayCycle {
             trajectory_time: 0.0,
             verdict: None,
             link_losses: 0,
+            request_sent: Duration::ZERO,
             fed_since_link_up: false,
             pending_raw: None,
             swaps: swap.swaps,
@@ -555,10 +558,18 @@ impl Cycle for GatewayCycle {
         let Some(link) = self.link.as_mut() else {
             return;
         };
-        let deadline = Instant::now() + self.exchange_deadline;
+        // A new request goes out now unless the last one is still in
+        // flight: its reading is taken no earlier than it was sent.
+        if link.missed() == 0 {
+            self.request_sent = ctx.now;
+        }
+        let began = Instant::now();
+        let deadline = began + self.exchange_deadline;
         match link.exchange(&self.outputs, deadline) {
             Ok(CycleOutcome::Fresh(raw)) => {
                 self.fresh = true;
+                self.feedback.read_after = self.request_sent;
+                self.feedback.read_by = ctx.now + began.elapsed();
                 self.raw = raw;
                 let counts = self.unwrap.update(&raw.encoder);
                 for ((p, c), scale) in self
