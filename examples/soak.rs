@@ -344,8 +344,7 @@ async fn commander(socket: PathBuf, tally: Shared, stop: Arc<AtomicBool>) {
                 .is_some()
             {
                 let s = wait_state(&mut c, Duration::from_secs(60), |s| {
-                    s["state"] == "fault"
-                        || (s["state"] == "enabled" && s["approaching"] != true)
+                    s["state"] == "fault" || (s["state"] == "enabled" && s["approaching"] != true)
                 })
                 .await;
                 if s["state"] == "enabled" {

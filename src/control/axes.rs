@@ -61,7 +61,9 @@ impl AxisControllers {
     ) -> Result<Self, GainError> {
         let [left, right] = travel;
         Ok(Self {
-            hcm: BacksteppingController::new(hcm, hcm_config)?,
+            // φ1, φ2: the tie rod's torsion in α2 at the desired twist.
+            hcm: BacksteppingController::new(hcm, hcm_config)?
+                .with_spring_at_desired([false, false, false, false, true, true]),
             travel: [
                 BacksteppingController::new(left, travel_config)?,
                 BacksteppingController::new(right, travel_config)?,

@@ -61,6 +61,7 @@ pub struct BacksteppingController<D, const N: usize> {
     delta: Vector<N>,
     applied: Vector<N>,
     filter: Option<(Vector<N>, Vector<N>)>,
+    spring_at_desired: [bool; N],
 }
 
 impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
@@ -79,6 +80,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
             delta: Vector::zeros(),
             applied: Vector::zeros(),
             filter: None,
+            spring_at_desired: [false; N],
         };
         controller.install_gains();
         controller.reset();
@@ -109,6 +111,20 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         self.config = config;
         self.install_gains();
         Ok(())
+    }
+
+    /// Joints whose rows of `G` in `α2` are evaluated with these joints at
+    /// their desired positions (the others measured) instead of at the
+    /// measured state: for joints held together by a stiff conservative
+    /// coupling (the turnover wheels' tie-rod torsion) whose potential is
+    /// least at the desired configuration. Cancelling that spring from
+    /// measured positions feeds the coupling's mode back through the
+    /// period's delay and destabilises it (docs/control.md, "The wheels'
+    /// anti-phase mode"); the observer keeps the measured `G`, so the spring
+    /// is not learnt back into `d̂1`.
+    pub fn with_spring_at_desired(mut self, joints: [bool; N]) -> Self {
+        self.spring_at_desired = joints;
+        self
     }
 
     /// The configuration in force.
@@ -152,7 +168,22 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         let z1 = point.q - point.qd;
         let alpha1 = point.vd - c1.component_mul(&z1);
         let alpha1_dot = point.ad - c1.component_mul(&(point.v - point.vd));
-        let force = at.coriolis * alpha1 + at.gravity + at.mass * alpha1_dot - d1_force;
+        let mut gravity = at.gravity;
+        if self.spring_at_desired.iter().any(|&j| j) {
+            let mut mixed = point.q;
+            for (j, &at_desired) in self.spring_at_desired.iter().enumerate() {
+                if at_desired {
+                    mixed[j] = point.qd[j];
+                }
+            }
+            let g = self.model.gravity(&mixed);
+            for (j, &at_desired) in self.spring_at_desired.iter().enumerate() {
+                if at_desired {
+                    gravity[j] = g[j];
+                }
+            }
+        }
+        let force = at.coriolis * alpha1 + gravity + at.mass * alpha1_dot - d1_force;
         force.component_div(&self.torque_gain) - c2.component_mul(&(point.v - alpha1)) - z1
     }
 
