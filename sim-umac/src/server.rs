@@ -51,6 +51,9 @@ struct Board {
 /// What every connection shares.
 struct Shared {
     machine: Arc<Mutex<Machine>>,
+    /// The realtime servo schedule (`None` in lockstep). Locked only while
+    /// the machine is locked, after it.
+    schedule: Option<Arc<Mutex<ServoSchedule>>>,
     board: Mutex<Board>,
     close_tx: watch::Sender<u64>,
     connections: AtomicU64,
@@ -65,7 +68,8 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// Figures of the realtime servo clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ClockStats {
-    /// Servo cycles run by the clock thread.
+    /// Servo cycles run (by the clock thread, or by a request that found
+    /// cycles due).
     pub cycles: u64,
     /// Wall time since the clock started (s).
     pub elapsed: f64,
@@ -152,8 +156,13 @@ pub fn spawn(config: SimConfig) -> Result<SimHandle, ServerError> {
     let lockstep = config.file.timing.mode == TimingMode::Lockstep;
     let machine = Arc::new(Mutex::new(Machine::new(&config, lockstep)));
     let (close_tx, _) = watch::channel(0u64);
+    let schedule = (!lockstep).then(|| {
+        let period = Duration::from_secs_f64(lock(&machine).servo_period());
+        Arc::new(Mutex::new(ServoSchedule::new(Instant::now(), period)))
+    });
     let shared = Arc::new(Shared {
         machine: Arc::clone(&machine),
+        schedule: schedule.clone(),
         board: Mutex::new(Board {
             ip: config.file.server.ip_address,
             ports: [0; 256],
@@ -177,12 +186,13 @@ pub fn spawn(config: SimConfig) -> Result<SimHandle, ServerError> {
         None
     } else {
         let machine = Arc::clone(&machine);
+        let schedule = schedule.expect("a realtime machine has a schedule");
         let stop = Arc::clone(&clock_stop);
         let stats = Arc::clone(&clock_stats);
         Some(
             std::thread::Builder::new()
                 .name("sim-umac-clock".into())
-                .spawn(move || run_clock(&machine, &stop, &stats))
+                .spawn(move || run_clock(&machine, &schedule, &stop, &stats))
                 .map_err(ServerError::Start)?,
         )
     };
@@ -198,41 +208,102 @@ pub fn spawn(config: SimConfig) -> Result<SimHandle, ServerError> {
     })
 }
 
-/// The realtime servo clock: one cycle per period against absolute deadlines
-/// (start + n·period), catching up after a late wake, resynchronising if
-/// more than a second behind.
-fn run_clock(machine: &Mutex<Machine>, stop: &AtomicBool, stats: &Mutex<ClockStats>) {
-    let period = Duration::from_secs_f64(lock(machine).servo_period());
-    let start = Instant::now();
-    let mut base = start;
-    let mut n: u32 = 0;
-    let mut local = ClockStats::default();
+/// The realtime servo schedule: cycle `n` is due at `start + n·period`.
+/// Whoever touches the machine first after a deadline — the clock thread
+/// or a request — runs the cycles that are due, so a reply always shows
+/// the plant at the wall time it is answered, as a real UMAC's does. (A
+/// clock thread that was descheduled for a few milliseconds would otherwise
+/// answer a request from the stale plant and jump ahead just after it: an
+/// encoder step the host rightly judges impossible.)
+#[derive(Debug)]
+struct ServoSchedule {
+    start: Instant,
+    period: Duration,
+    /// Cycles run since `start`.
+    done: u64,
+    stats: ClockStats,
+    began: Instant,
+}
+
+/// Most cycles one catch-up runs; further behind, the schedule restarts
+/// from now (the machine was stopped, e.g. in a debugger).
+const MAX_CATCH_UP: Duration = Duration::from_secs(1);
+
+impl ServoSchedule {
+    fn new(now: Instant, period: Duration) -> Self {
+        Self {
+            start: now,
+            period,
+            done: 0,
+            stats: ClockStats::default(),
+            began: now,
+        }
+    }
+
+    /// Runs the servo cycles due by `now` (at least none, at most one
+    /// second's worth; then resynchronises).
+    fn catch_up(&mut self, machine: &mut Machine, now: Instant) {
+        let due = (now.saturating_duration_since(self.start).as_nanos()
+            / self.period.as_nanos().max(1)) as u64;
+        let behind = due.saturating_sub(self.done);
+        if behind == 0 {
+            return;
+        }
+        if self.period * behind.min(u64::from(u32::MAX)) as u32 > MAX_CATCH_UP {
+            self.stats.resyncs += 1;
+            self.start = now;
+            self.done = 0;
+            machine.servo_cycle();
+            self.stats.cycles += 1;
+            return;
+        }
+        if behind > 1 {
+            self.stats.late_cycles += behind - 1;
+        }
+        for _ in 0..behind {
+            machine.servo_cycle();
+        }
+        self.done = due;
+        self.stats.cycles += behind;
+    }
+
+    /// When the next cycle is due.
+    fn next_deadline(&self) -> Instant {
+        self.start + self.period * (self.done + 1).min(u64::from(u32::MAX)) as u32
+    }
+}
+
+/// The realtime servo clock: sleeps to each cycle's deadline and runs what
+/// is due (requests may have run it already), publishing its figures.
+fn run_clock(
+    machine: &Mutex<Machine>,
+    schedule: &Mutex<ServoSchedule>,
+    stop: &AtomicBool,
+    stats: &Mutex<ClockStats>,
+) {
+    let mut published = 0u64;
     while !stop.load(Ordering::Relaxed) {
-        lock(machine).servo_cycle();
-        local.cycles += 1;
-        n += 1;
-        let deadline = base + period * n;
+        let deadline = {
+            let mut m = lock(machine);
+            let mut s = lock(schedule);
+            s.catch_up(&mut m, Instant::now());
+            if s.stats.cycles >= published + 256 {
+                published = s.stats.cycles;
+                let mut figures = s.stats;
+                figures.elapsed = s.began.elapsed().as_secs_f64();
+                *lock(stats) = figures;
+            }
+            s.next_deadline()
+        };
         let now = Instant::now();
         if deadline > now {
             std::thread::sleep(deadline - now);
-        } else {
-            let behind = now - deadline;
-            if behind > period {
-                local.late_cycles += 1;
-            }
-            if behind > Duration::from_secs(1) {
-                local.resyncs += 1;
-                base = now;
-                n = 0;
-            }
-        }
-        if n % 256 == 0 {
-            local.elapsed = start.elapsed().as_secs_f64();
-            *lock(stats) = local;
         }
     }
-    local.elapsed = start.elapsed().as_secs_f64();
-    *lock(stats) = local;
+    let s = lock(schedule);
+    let mut figures = s.stats;
+    figures.elapsed = s.began.elapsed().as_secs_f64();
+    *lock(stats) = figures;
 }
 
 async fn accept_loop(
@@ -320,6 +391,9 @@ async fn serve(stream: tokio::net::TcpStream, shared: &Shared, mut stop_rx: watc
         };
         let (reply, fault) = {
             let mut m = lock(&shared.machine);
+            if let Some(schedule) = &shared.schedule {
+                lock(schedule).catch_up(&mut m, Instant::now());
+            }
             let epoch_before = m.faults.close_epoch;
             let reply = answer(&mut m, shared, &mut conn, request);
             let fault = if conn.session.sim_in_line {
@@ -548,4 +622,38 @@ fn control(m: &mut Machine, character: u8) -> String {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+
+    /// A request that finds the clock thread behind runs the cycles due
+    /// first: the reply shows the plant at the wall time it is answered.
+    #[test]
+    fn catch_up_runs_every_cycle_that_is_due_and_no_more() {
+        let mut m = Machine::new(&SimConfig::default(), false);
+        let period = Duration::from_micros(500);
+        let t0 = Instant::now();
+        let mut s = ServoSchedule::new(t0, period);
+        s.catch_up(&mut m, t0 + Duration::from_micros(499));
+        assert_eq!(m.controller.cycles(), 0);
+        // Descheduled for 6 ms: twelve cycles are due at once.
+        s.catch_up(&mut m, t0 + Duration::from_micros(6_000));
+        assert_eq!(m.controller.cycles(), 12);
+        assert_eq!(s.stats.late_cycles, 11);
+        // The clock thread waking just after finds nothing left to do.
+        s.catch_up(&mut m, t0 + Duration::from_micros(6_100));
+        assert_eq!(m.controller.cycles(), 12);
+        assert_eq!(s.next_deadline(), t0 + Duration::from_micros(6_500));
+        // More than a second behind: resynchronised from now, one cycle.
+        s.catch_up(&mut m, t0 + Duration::from_secs(3));
+        assert_eq!(m.controller.cycles(), 13);
+        assert_eq!(s.stats.resyncs, 1);
+        assert_eq!(
+            s.next_deadline(),
+            t0 + Duration::from_secs(3) + Duration::from_micros(500)
+        );
+    }
 }
