@@ -445,14 +445,15 @@ async fn telemetry_subscriptions_are_paced_and_numbered() {
     assert!(reply["result"]["state"].is_string());
     assert!(extra <= 1, "{extra} notifications after unsubscribe");
     let subs = (0..4).map(|_| json!({ "rate_hz": 1.0 }));
+    // Each new subscription's first notification is immediate and may
+    // arrive before the next call's reply.
     for p in subs {
-        c.ok("subscribe", p).await;
+        let r = c.call_past_notifications("subscribe", p).await;
+        assert!(r.get("error").is_none(), "{r}");
     }
-    let r = c.call("subscribe", json!({ "rate_hz": 1.0 })).await;
-    let mut r = r;
-    while r.get("method").is_some() {
-        r = c.read().await;
-    }
+    let r = c
+        .call_past_notifications("subscribe", json!({ "rate_hz": 1.0 }))
+        .await;
     assert_eq!(r["error"]["code"], -32005);
     server.shutdown().await;
 }

@@ -48,6 +48,20 @@ impl Client {
         assert_eq!(reply["jsonrpc"], "2.0");
         reply
     }
+    /// Calls a method while subscriptions are live: telemetry
+    /// notifications that arrive before the reply are skipped.
+    pub async fn call_past_notifications(&mut self, method: &str, params: Value) -> Value {
+        let id = self.next_id;
+        self.next_id += 1;
+        let req = json!({ "jsonrpc": "2.0", "id": id, "method": method, "params": params });
+        self.send_line(req.to_string().as_bytes()).await;
+        let mut reply = self.read().await;
+        while reply.get("method").is_some() && reply.get("id").is_none() {
+            reply = self.read().await;
+        }
+        assert_eq!(reply["id"], json!(id), "{reply}");
+        reply
+    }
     pub async fn ok(&mut self, method: &str, params: Value) -> Value {
         let r = self.call(method, params).await;
         assert!(r.get("error").is_none(), "{method}: {r}");
