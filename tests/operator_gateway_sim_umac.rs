@@ -32,11 +32,11 @@ const KP: [f64; AXES] = [400.0, 400.0, 400.0, 400.0, 12.0, 12.0, 200.0, 200.0];
 const KD: [f64; AXES] = [4.0, 4.0, 4.0, 4.0, 0.0, 0.0, 6.0, 6.0];
 
 impl LoopController for Pd {
-    fn step(&mut self, m: &Measured, r: &Reference, dt: f64) -> [f64; AXES] {
+    fn step(&mut self, m: &Measured, r: &Reference, elapsed: f64, _period: f64) -> [f64; AXES] {
         let mut v = [0.0; AXES];
         let last = self.last.unwrap_or(m.position);
         for axis in 0..AXES {
-            let speed = (m.position[axis] - last[axis]) / dt;
+            let speed = (m.position[axis] - last[axis]) / elapsed;
             v[axis] = (KP[axis] * (r.position[axis] - m.position[axis])
                 + KD[axis] * (r.velocity[axis] - speed))
                 .clamp(-10.0, 10.0);

@@ -107,11 +107,24 @@ impl AxisControllers {
         desired: &DesiredState,
         dt: f64,
     ) -> ([f64; AXES], Output<6>, [Output<1>; 2]) {
+        self.step_after(measured, desired, dt, dt)
+    }
+
+    /// [`step`](Self::step) on a sample taken `elapsed` after the previous
+    /// one, the output to be held for `period`
+    /// ([`BacksteppingController::step_after`]).
+    pub fn step_after(
+        &mut self,
+        measured: &Measurement<AXES>,
+        desired: &DesiredState,
+        elapsed: f64,
+        period: f64,
+    ) -> ([f64; AXES], Output<6>, [Output<1>; 2]) {
         let (m6, [m7, m8]) = split_measurement(measured);
         let (d6, [d7, d8]) = split_desired(desired);
-        let o6 = self.hcm.step(&m6, &d6, dt);
-        let o7 = self.travel[0].step(&m7, &d7, dt);
-        let o8 = self.travel[1].step(&m8, &d8, dt);
+        let o6 = self.hcm.step_after(&m6, &d6, elapsed, period);
+        let o7 = self.travel[0].step_after(&m7, &d7, elapsed, period);
+        let o8 = self.travel[1].step_after(&m8, &d8, elapsed, period);
         let mut u = [0.0; AXES];
         u[..6].copy_from_slice(o6.voltage.as_slice());
         u[6] = o7.voltage[0];

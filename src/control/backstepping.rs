@@ -217,31 +217,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
 
 impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingController<D, N> {
     fn step(&mut self, measured: &Measurement<N>, desired: &Desired<N>, dt: f64) -> Output<N> {
-        let finite = |v: &Vector<N>| v.iter().all(|x| x.is_finite());
-        let inputs_finite = [
-            &measured.position,
-            &measured.velocity,
-            &measured.current,
-            &desired.position,
-            &desired.velocity,
-            &desired.acceleration,
-            &desired.jerk,
-        ]
-        .into_iter()
-        .all(finite);
-        if !(inputs_finite && dt.is_finite() && dt > 0.0) {
-            return self.reject();
-        }
-        // Work on a copy of the state so a non-finite result leaves it intact.
-        let saved = (self.ndo, self.delta, self.filter);
-        let output = self.compute(measured, desired, dt);
-        if finite(&output.voltage) && finite(&output.diagnostics.delta_hat) {
-            self.applied = output.voltage;
-            output
-        } else {
-            (self.ndo, self.delta, self.filter) = saved;
-            self.reject()
-        }
+        self.step_after(measured, desired, dt, dt)
     }
 
     fn applied_voltage(&mut self, voltage: &Vector<N>) {
@@ -259,6 +235,47 @@ impl<D: JointDynamics<N>, const N: usize> Controller<N> for BacksteppingControll
 }
 
 impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
+    /// [`Controller::step`] for a sample taken `elapsed` after the previous
+    /// one (more than the period after the loop skipped periods) whose
+    /// output will be held for the next `period`: the observer, the
+    /// adaptive law and the command filter integrate over the time that
+    /// really passed, with the last output held all along (the drive held
+    /// it); the hold compensation looks one period ahead.
+    pub fn step_after(
+        &mut self,
+        measured: &Measurement<N>,
+        desired: &Desired<N>,
+        elapsed: f64,
+        period: f64,
+    ) -> Output<N> {
+        let finite = |v: &Vector<N>| v.iter().all(|x| x.is_finite());
+        let inputs_finite = [
+            &measured.position,
+            &measured.velocity,
+            &measured.current,
+            &desired.position,
+            &desired.velocity,
+            &desired.acceleration,
+            &desired.jerk,
+        ]
+        .into_iter()
+        .all(finite);
+        let valid = |t: f64| t.is_finite() && t > 0.0;
+        if !(inputs_finite && valid(elapsed) && valid(period)) {
+            return self.reject();
+        }
+        // Work on a copy of the state so a non-finite result leaves it intact.
+        let saved = (self.ndo, self.delta, self.filter);
+        let output = self.compute(measured, desired, elapsed, period);
+        if finite(&output.voltage) && finite(&output.diagnostics.delta_hat) {
+            self.applied = output.voltage;
+            output
+        } else {
+            (self.ndo, self.delta, self.filter) = saved;
+            self.reject()
+        }
+    }
+
     /// A cycle whose inputs or result were not finite: 0 V, nothing updated.
     fn reject(&mut self) -> Output<N> {
         self.applied = Vector::zeros();
@@ -273,7 +290,13 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
 
     /// The law for one cycle with finite inputs; updates the observer, δ̂ and
     /// the command filter.
-    fn compute(&mut self, measured: &Measurement<N>, desired: &Desired<N>, dt: f64) -> Output<N> {
+    fn compute(
+        &mut self,
+        measured: &Measurement<N>,
+        desired: &Desired<N>,
+        elapsed: f64,
+        period: f64,
+    ) -> Output<N> {
         let (q, v, i) = (measured.position, measured.velocity, measured.current);
         let at = self.evaluate(&q, &v);
 
@@ -285,7 +308,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
                     velocity: v,
                     current: i,
                 };
-                ndo.update(&sample, &self.applied, dt)
+                ndo.update(&sample, &self.applied, elapsed)
             }
             None => (Vector::zeros(), Vector::zeros()),
         };
@@ -326,7 +349,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
             }
             AlphaDot::CommandFilter { bandwidth, damping } => {
                 let raw = self.command(&at, &centre, &d1_force);
-                self.filtered(&raw, bandwidth, damping, dt)
+                self.filtered(&raw, bandwidth, damping, elapsed)
             }
         };
         let z3 = i - alpha2;
@@ -371,7 +394,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
             unclamped
                 + (self.resistance.component_mul(&current_rate)
                     + self.back_emf.component_mul(&acceleration))
-                    * (0.5 * dt)
+                    * (0.5 * period)
         } else {
             unclamped
         };
@@ -385,7 +408,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         if let Some(g) = sliding {
             for j in 0..N {
                 if !(self.config.anti_windup && clamped[j]) {
-                    self.delta[j] = adapt(g.adaptation, g.lambda, self.delta[j], s[j], dt);
+                    self.delta[j] = adapt(g.adaptation, g.lambda, self.delta[j], s[j], elapsed);
                 }
             }
         }

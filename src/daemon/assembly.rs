@@ -18,8 +18,8 @@ use crate::config::{Config, Timing};
 use crate::link::{LinkSupervisor, Pacing};
 use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
 use crate::rt::{
-    LockstepClock, LockstepPacer, LoopConfig, LoopEnds, LoopRunner, LoopShared, LoopThread,
-    MonotonicPacer, Pacer, RtSettings,
+    HoldOff, LockstepClock, LockstepPacer, LoopConfig, LoopEnds, LoopRunner, LoopShared,
+    LoopThread, MonotonicPacer, Pacer, RtSettings,
 };
 
 /// A running gateway (without its operator socket, which the caller binds).
@@ -41,6 +41,9 @@ pub struct GatewayOptions {
     /// Record every cycle (`Gateway::recorder`) through a ring of this many
     /// records (the recorder drains it every 2 ms).
     pub record_capacity: Option<usize>,
+    /// Lockstep timing only: hold the loop thread off once (a platform
+    /// stall reproduced in simulated time; ignored in realtime timing).
+    pub lockstep_hold_off: Option<HoldOff>,
 }
 
 /// Converts a loop sample into what subscribers receive.
@@ -144,7 +147,8 @@ impl Gateway {
                 // Not real time: the loop blocks on sim-umac's replies and
                 // must not starve it of a CPU.
                 settings.priority = None;
-                let pacer = LockstepPacer::new(LockstepClock::new());
+                let pacer = LockstepPacer::new(LockstepClock::new())
+                    .with_hold_off(options.lockstep_hold_off);
                 spawn_loop(config, cycle, pacer, settings)?
             }
         };

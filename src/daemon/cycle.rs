@@ -75,8 +75,16 @@ pub struct Measured {
 /// The controller plugged into the cycle (the ABSMC+NDO / travel
 /// controllers with their estimator implement this). Must not allocate.
 pub trait LoopController: Send {
-    /// Voltages for the next period.
-    fn step(&mut self, measured: &Measured, reference: &Reference, dt: f64) -> [f64; AXES];
+    /// Voltages for the next `period` (s), from a reading taken `elapsed`
+    /// after the one of the previous step (a whole number of periods: more
+    /// than one after the loop was held off).
+    fn step(
+        &mut self,
+        measured: &Measured,
+        reference: &Reference,
+        elapsed: f64,
+        period: f64,
+    ) -> [f64; AXES];
     /// The voltages really applied after the safety verdict.
     fn applied(&mut self, voltage: &[f64; AXES]);
     /// Forget all history before a new start.
@@ -167,6 +175,15 @@ pub struct Sample {
     pub voltage: [f64; AXES],
 }
 
+/// `gap` in whole control periods, rounded to the nearest and at least one:
+/// the wake-up jitter of an on-time cycle (well under half a period) counts
+/// as one period, a loop held off for 20 ms at 1 kHz as 21.
+pub fn whole_periods(gap: Duration, period: Duration) -> u32 {
+    let period = period.as_nanos().max(1);
+    let n = (gap.as_nanos() + period / 2) / period;
+    u32::try_from(n).unwrap_or(u32::MAX).max(1)
+}
+
 /// 24-bit encoder counters to continuous counts.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EncoderUnwrap {
@@ -238,6 +255,10 @@ pub struct GatewayCycle {
     /// Every cycle's record, when recording (`set_recorder`).
     recorder: Option<RecordSink>,
     fresh: bool,
+    /// When the previous cycle woke, and the whole periods from then to
+    /// this cycle's wake (1, or more after the loop was held off).
+    last_wake: Option<Duration>,
+    periods_since: u32,
 }
 
 /// The rings through which a running loop's controller is replaced.
@@ -305,6 +326,8 @@ impl GatewayCycle {
             retired: swap.retired,
             recorder: None,
             fresh: false,
+            last_wake: None,
+            periods_since: 1,
         }
     }
 
@@ -539,6 +562,15 @@ impl Cycle for GatewayCycle {
 
     fn exchange(&mut self, ctx: &CycleContext) {
         self.fresh = false;
+        self.periods_since = self.last_wake.map_or(1, |last| {
+            whole_periods(ctx.now.saturating_sub(last), ctx.period)
+        });
+        self.last_wake = Some(ctx.now);
+        if let Some(link) = self.link.as_mut() {
+            // Periods the loop was held off: in lockstep the plant runs
+            // them in this exchange with the last outputs held.
+            link.skip_periods(u64::from(self.periods_since - 1));
+        }
         if self.link.is_none() {
             if let Some(link) = self.port.take() {
                 self.link = Some(link);
@@ -609,6 +641,7 @@ impl Cycle for GatewayCycle {
 
     fn compute(&mut self, ctx: &CycleContext) {
         let dt = ctx.period.as_secs_f64();
+        let elapsed = f64::from(self.periods_since) * dt;
         self.feedback.overrun_streak = ctx.overrun_streak;
         // Advance the trajectory by the speed the last verdict allowed.
         let (speed, speed_change) = match self.verdict.map(|v| v.action) {
@@ -620,7 +653,9 @@ impl Cycle for GatewayCycle {
             _ => (0.0, 0.0),
         };
         if let Some(t) = self.motion() {
-            let time = (self.trajectory_time + dt * speed).min(t.duration());
+            // The reference at the reading's time: the machine moved on
+            // while the loop was held off, and so does the trajectory.
+            let time = (self.trajectory_time + elapsed * speed).min(t.duration());
             let reference = t.sample(time).time_scaled(speed, speed_change);
             self.trajectory_time = time;
             self.reference = reference;
@@ -631,7 +666,8 @@ impl Cycle for GatewayCycle {
             State::Enabled | State::Running | State::Stopping | State::Fault
         );
         self.voltage = if powered && self.link.is_some() {
-            self.controller.step(&self.measured, &self.reference, dt)
+            self.controller
+                .step(&self.measured, &self.reference, elapsed, dt)
         } else {
             [0.0; AXES]
         };

@@ -74,20 +74,22 @@ impl PaperController {
 }
 
 impl LoopController for PaperController {
-    fn step(&mut self, m: &Measured, r: &Reference, dt: f64) -> [f64; AXES] {
+    fn step(&mut self, m: &Measured, r: &Reference, elapsed: f64, period: f64) -> [f64; AXES] {
         let position = Vector::<AXES>::from_column_slice(&m.position);
         let mut current = Vector::<AXES>::zeros();
         for axis in 0..AXES {
             current[axis] = f64::from(m.adc[axis]) * self.amps_per_count[axis];
         }
-        let measured = self.estimator.update(&position, &current, dt);
+        let measured = self.estimator.update(&position, &current, elapsed);
         let desired = DesiredState {
             q: Vector::<AXES>::from_column_slice(&r.position),
             qd: Vector::<AXES>::from_column_slice(&r.velocity),
             qdd: Vector::<AXES>::from_column_slice(&r.acceleration),
             qddd: Vector::<AXES>::from_column_slice(&r.jerk),
         };
-        let (motor_volts, o6, o1) = self.controllers.step(&measured, &desired, dt);
+        let (motor_volts, o6, o1) = self
+            .controllers
+            .step_after(&measured, &desired, elapsed, period);
         if let Some(e) = self.estimates.as_mut() {
             e.d1_hat = gather(&o6, &o1, |d| d.d1_hat, |d| d.d1_hat);
             e.d2_hat = gather(&o6, &o1, |d| d.d2_hat, |d| d.d2_hat);

@@ -224,6 +224,14 @@ impl AsciiCycle {
         self.steps.is_some()
     }
 
+    /// Control periods the loop skipped: in lockstep the next exchange
+    /// steps the servo clock over them too (a real UMAC's runs on its own).
+    pub fn skip_periods(&mut self, periods: u64) {
+        if let Some(steps) = self.steps.as_mut() {
+            steps.skip(periods);
+        }
+    }
+
     /// Sends (or keeps waiting for) a raw command line, in a cycle of its
     /// own: no cyclic request is sent until its reply is in. Allocation-free.
     pub fn raw(&mut self, command: &[u8], deadline: Instant) -> Result<RawProgress, LinkError> {

@@ -316,6 +316,14 @@ impl DpramCycle {
         self.missed
     }
 
+    /// Control periods the loop skipped: in lockstep the next exchange
+    /// steps the servo clock over them too (a real UMAC's runs on its own).
+    pub fn skip_periods(&mut self, periods: u64) {
+        if let Some(steps) = self.steps.as_mut() {
+            steps.skip(periods);
+        }
+    }
+
     /// Feedback blocks read again because a PLC scan tore them.
     pub fn torn_reads(&self) -> u64 {
         self.torn_reads

@@ -9,7 +9,10 @@
 //! of the control rate, so the count alternates (2, 2, 3, … at 1 kHz); it is
 //! computed in exact integer arithmetic from I10 and the control period in
 //! nanoseconds, so the error never accumulates (at most half a servo period
-//! at any exchange) and two runs step identically.
+//! at any exchange) and two runs step identically. Periods the loop skips
+//! (it was held off; [`ServoSteps::skip`]) are run by the next exchange, the
+//! outputs held meanwhile as a UMAC holds its DACs, so the plant's time
+//! stays the loop's.
 
 use std::time::Duration;
 
@@ -43,7 +46,8 @@ pub struct ServoSteps {
     num: u128,
     /// I10 × 10⁶.
     den: u128,
-    exchanges: u64,
+    /// Control periods since the first exchange (exchanges and skips).
+    periods: u64,
     stepped: u64,
 }
 
@@ -55,7 +59,7 @@ impl ServoSteps {
         (i10 > 0 && ns > 0).then_some(Self {
             num: ns * I10_PER_MS,
             den: u128::from(i10) * NS_PER_MS,
-            exchanges: 0,
+            periods: 0,
             stepped: 0,
         })
     }
@@ -65,11 +69,18 @@ impl ServoSteps {
         self.num as f64 / self.den as f64
     }
 
-    /// The servo cycles the next exchange must run: round(k·r) − round((k−1)·r)
-    /// for the k-th exchange, r = control period / servo period.
+    /// Control periods that pass without an exchange (the loop skipped
+    /// them): the next exchange runs their servo cycles as well.
+    pub fn skip(&mut self, periods: u64) {
+        self.periods = self.periods.saturating_add(periods);
+    }
+
+    /// The servo cycles the next exchange must run: round(k·r) − round(j·r)
+    /// for an exchange k control periods after the start whose previous one
+    /// was at j, r = control period / servo period.
     pub fn next_count(&mut self) -> u32 {
-        self.exchanges += 1;
-        let k = u128::from(self.exchanges);
+        self.periods = self.periods.saturating_add(1);
+        let k = u128::from(self.periods);
         let target = (2 * k * self.num + self.den) / (2 * self.den);
         let target = u64::try_from(target).unwrap_or(u64::MAX);
         let n = target.saturating_sub(self.stepped);
@@ -146,5 +157,23 @@ mod tests {
         assert!(counts.contains(&0) && counts.iter().all(|&n| n <= 1));
         assert_eq!(counts.iter().sum::<u32>(), 5); // round(10 × 0.4517)
         assert!(ServoSteps::new(0, Duration::from_millis(1)).is_none());
+    }
+
+    #[test]
+    fn skipped_periods_are_run_by_the_next_exchange() {
+        let period = Duration::from_millis(1);
+        let (mut skipping, mut every) = (
+            ServoSteps::new(3_713_992, period).unwrap(),
+            ServoSteps::new(3_713_992, period).unwrap(),
+        );
+        for _ in 0..5 {
+            skipping.next_count();
+        }
+        skipping.skip(20);
+        let after = skipping.next_count();
+        let cycles: u32 = (0..26).map(|_| every.next_count()).sum();
+        assert_eq!(skipping.stepped(), u64::from(cycles));
+        // 21 periods' worth of servo cycles (2.2587 each) in one exchange.
+        assert!((47..=48).contains(&after), "{after}");
     }
 }

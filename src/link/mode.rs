@@ -79,6 +79,15 @@ impl LinkCycle {
         }
     }
 
+    /// Control periods the loop skipped (lockstep: the next exchange steps
+    /// over them; realtime: nothing to do, the servo clock ran on).
+    pub fn skip_periods(&mut self, periods: u64) {
+        match self {
+            Self::Ascii(c) => c.skip_periods(periods),
+            Self::Dpram(c) => c.skip_periods(periods),
+        }
+    }
+
     /// Whether each exchange steps sim-umac's servo clock.
     pub fn is_lockstep(&self) -> bool {
         match self {

@@ -106,16 +106,37 @@ impl LockstepClock {
     }
 }
 
+/// The loop thread held off in its sleep for `length` once, at the first
+/// deadline at or after `at` (loop time): what this VM's host does to any
+/// thread every minute or so (docs/performance.md, "The platform's own
+/// floor"), reproduced in simulated time so a lockstep run meets it at the
+/// same cycle every time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HoldOff {
+    pub at: Duration,
+    pub length: Duration,
+}
+
 /// Lockstep pacing: no sleep. Waiting for a deadline moves the external
-/// clock to it (as if exactly that much simulated time had passed).
+/// clock to it (as if exactly that much simulated time had passed), or
+/// past it by a [`HoldOff`]'s length.
 #[derive(Debug, Clone, Default)]
 pub struct LockstepPacer {
     clock: LockstepClock,
+    hold_off: Option<HoldOff>,
 }
 
 impl LockstepPacer {
     pub fn new(clock: LockstepClock) -> Self {
-        Self { clock }
+        Self {
+            clock,
+            hold_off: None,
+        }
+    }
+    /// Wakes `hold_off.length` late once, at its time.
+    pub fn with_hold_off(mut self, hold_off: Option<HoldOff>) -> Self {
+        self.hold_off = hold_off;
+        self
     }
     pub fn clock(&self) -> &LockstepClock {
         &self.clock
@@ -127,7 +148,14 @@ impl Pacer for LockstepPacer {
         self.clock.now()
     }
     fn sleep_until(&mut self, deadline: Duration) -> Duration {
-        self.clock.advance_to(deadline);
+        let late = match self.hold_off {
+            Some(h) if deadline >= h.at => {
+                self.hold_off = None;
+                h.length
+            }
+            _ => Duration::ZERO,
+        };
+        self.clock.advance_to(deadline + late);
         self.clock.now()
     }
     fn is_lockstep(&self) -> bool {
