@@ -85,11 +85,17 @@ fn gateway_cycles_allocate_nothing(mode: CyclicMode) {
     assert_eq!(ack.result, Ok(State::Enabled));
 
     let n = counting_alloc::allocations_in(|| {
-        for _ in 0..300 {
+        for k in 0..300 {
+            if k == 150 {
+                // The loop held off for 12 ms: the next cycle comes after
+                // skipped periods (estimator and observer over 13 ms).
+                std::thread::sleep(Duration::from_millis(12));
+            }
             runner.step();
         }
     });
     assert_eq!(n, 0, "300 gateway cycles ({mode:?}) allocated {n} times");
+    assert!(runner.stats().skipped_periods > 0, "no stall was seen");
     counting_alloc::assert_counter_works();
     let snap = ends.snapshot.read();
     assert_eq!(
