@@ -184,6 +184,33 @@ pub fn whole_periods(gap: Duration, period: Duration) -> u32 {
     u32::try_from(n).unwrap_or(u32::MAX).max(1)
 }
 
+/// The time the controller's state stands at: the request time of the
+/// reading it last stepped on, plus a period for each cycle stepped without
+/// a fresh one. Empty until the first reading after a reset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SampleClock(Option<Duration>);
+
+impl SampleClock {
+    /// Whole periods from the last reading to this cycle's (`fresh`: its
+    /// request time), by the times their requests went out: more than one
+    /// after the loop was held off, wherever in the cycle that happened;
+    /// one for a cycle without a fresh reading (as a late reply's cycle
+    /// always was). Moves the clock on by as much.
+    pub fn advance(&mut self, fresh: Option<Duration>, period: Duration) -> u32 {
+        let n = match (self.0, fresh) {
+            (Some(clock), Some(read_after)) => {
+                whole_periods(read_after.saturating_sub(clock), period)
+            }
+            _ => 1,
+        };
+        self.0 = match self.0 {
+            Some(clock) => Some(clock + period * n),
+            None => fresh,
+        };
+        n
+    }
+}
+
 /// 24-bit encoder counters to continuous counts.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EncoderUnwrap {
@@ -259,6 +286,8 @@ pub struct GatewayCycle {
     /// this cycle's wake (1, or more after the loop was held off).
     last_wake: Option<Duration>,
     periods_since: u32,
+    /// Where the controller's state stands in time.
+    controller_clock: SampleClock,
 }
 
 /// The rings through which a running loop's controller is replaced.
@@ -328,6 +357,7 @@ impl GatewayCycle {
             fresh: false,
             last_wake: None,
             periods_since: 1,
+            controller_clock: SampleClock::default(),
         }
     }
 
@@ -348,6 +378,7 @@ impl GatewayCycle {
         match guard {
             Ok(()) => {
                 next.reset();
+                self.controller_clock = SampleClock::default();
                 std::mem::swap(&mut self.controller, &mut next);
                 let _ = self.retired.push(next);
                 Ok(self.safety.state())
@@ -485,6 +516,7 @@ impl GatewayCycle {
                 self.hold = self.measured.position;
                 self.reference = Reference::hold(self.hold);
                 self.controller.reset();
+                self.controller_clock = SampleClock::default();
             }
         }
         result
@@ -641,7 +673,8 @@ impl Cycle for GatewayCycle {
 
     fn compute(&mut self, ctx: &CycleContext) {
         let dt = ctx.period.as_secs_f64();
-        let elapsed = f64::from(self.periods_since) * dt;
+        let fresh = self.fresh.then_some(self.feedback.read_after);
+        let elapsed = f64::from(self.controller_clock.advance(fresh, ctx.period)) * dt;
         self.feedback.overrun_streak = ctx.overrun_streak;
         // Advance the trajectory by the speed the last verdict allowed.
         let (speed, speed_change) = match self.verdict.map(|v| v.action) {
@@ -781,6 +814,27 @@ impl Cycle for GatewayCycle {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_sample_clock_counts_the_periods_between_the_readings_requests() {
+        let ms = Duration::from_millis;
+        let t = ms(1);
+        let mut clock = SampleClock::default();
+        // On time, with wake-up jitter under half a period.
+        assert_eq!(clock.advance(Some(ms(100)), t), 1);
+        assert_eq!(clock.advance(Some(ms(101) + t / 3), t), 1);
+        assert_eq!(clock.advance(Some(ms(102)), t), 1);
+        // Held off 20 ms before the next request: 21 periods.
+        assert_eq!(clock.advance(Some(ms(123)), t), 21);
+        // A late reply: a cycle on the previous reading, then the late one
+        // (its request went out a period after the last), then on time.
+        assert_eq!(clock.advance(None, t), 1);
+        assert_eq!(clock.advance(Some(ms(124)), t), 1);
+        assert_eq!(clock.advance(Some(ms(126)), t), 1);
+        assert_eq!(clock.advance(Some(ms(127)), t), 1);
+        assert_eq!(whole_periods(ms(0), t), 1);
+        assert_eq!(whole_periods(ms(30) + t / 2, t), 31);
+    }
 
     #[test]
     fn encoder_unwrap_follows_the_24_bit_wrap_both_ways() {
