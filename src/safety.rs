@@ -380,6 +380,23 @@ impl fmt::Display for Refusal {
     }
 }
 
+/// How long after a hold-off of the loop a fault is still reported with it:
+/// a stalled loop's consequences (an axis drifting on its held voltage, a
+/// following error building up) show within this time.
+pub const HOLD_OFF_HORIZON: Duration = Duration::from_secs(1);
+
+/// The loop was held off (descheduled, a stalled host) shortly before a
+/// fault: two consecutive checks more than two periods apart. Reported with
+/// the fault so an operator can tell a fault the host's latency caused from
+/// one of the machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HoldOff {
+    /// The time between the two checks.
+    pub length: Duration,
+    /// How long before the fault the hold-off ended.
+    pub before_fault: Duration,
+}
+
 /// One cycle's feedback, as the safety check needs it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Feedback {
@@ -571,6 +588,12 @@ pub struct Safety {
     amp_fault: AxisSet,
     /// Time of the latest event or check, for events that start a ramp.
     now: Duration,
+    /// Time of the latest check, and the latest hold-off seen between two
+    /// checks: `(when it ended, its length)`.
+    last_check: Option<Duration>,
+    last_hold_off: Option<(Duration, Duration)>,
+    /// The hold-off that preceded the latched fault, if within the horizon.
+    fault_hold_off: Option<HoldOff>,
 }
 
 impl Safety {
@@ -590,6 +613,9 @@ impl Safety {
             limit_minus: AxisSet::EMPTY,
             amp_fault: AxisSet::EMPTY,
             now: Duration::ZERO,
+            last_check: None,
+            last_hold_off: None,
+            fault_hold_off: None,
         }
     }
 
@@ -600,6 +626,12 @@ impl Safety {
     /// The latched fault, while in Fault.
     pub fn fault(&self) -> Option<FaultCause> {
         self.fault
+    }
+
+    /// The loop's hold-off shortly before the latched fault (within
+    /// [`HOLD_OFF_HORIZON`]), while in Fault.
+    pub fn fault_hold_off(&self) -> Option<HoldOff> {
+        self.fault.and(self.fault_hold_off)
     }
 
     pub fn link_up(&self) -> bool {
@@ -717,6 +749,7 @@ impl Safety {
             (_, Event::Stop) => self.state,
             (Fault, Event::Reset) => {
                 self.fault = None;
+                self.fault_hold_off = None;
                 self.stop = None;
                 self.zero_axes = AxisSet::EMPTY;
                 if self.link_up {
@@ -736,6 +769,13 @@ impl Safety {
     /// advances stops, and says what may be output. Allocates nothing.
     pub fn check(&mut self, feedback: &Feedback, outputs: &Outputs, now: Duration) -> Verdict {
         self.now = now;
+        if let Some(last) = self.last_check {
+            let gap = now.saturating_sub(last);
+            if gap > 2 * self.params.period {
+                self.last_hold_off = Some((now, gap));
+            }
+        }
+        self.last_check = Some(now);
         let was_fault = self.state == State::Fault;
         let fresh = feedback.missed_cycles == 0 && self.link_up;
 
@@ -984,6 +1024,13 @@ impl Safety {
         let was_powered = self.is_powered();
         self.state = State::Fault;
         self.fault = Some(cause);
+        self.fault_hold_off = self.last_hold_off.and_then(|(ended, length)| {
+            let before_fault = now.saturating_sub(ended);
+            (before_fault <= HOLD_OFF_HORIZON).then_some(HoldOff {
+                length,
+                before_fault,
+            })
+        });
         self.stop = was_powered.then_some(StopInProgress {
             kind: cause.stop_kind(),
             since: now,

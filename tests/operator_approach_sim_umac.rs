@@ -5,6 +5,8 @@
 //! trajectory (a `stop` during it comes to rest and holds), ends enabled and
 //! holding at the start, and `run dip` is accepted afterwards.
 
+#[path = "support/held_off.rs"]
+mod held_off;
 #[path = "support/socket_client.rs"]
 mod socket_client;
 
@@ -21,7 +23,7 @@ use socket_client::Client;
 async fn wait_for(c: &mut Client, what: &str, secs: u64, ok: impl Fn(&Value) -> bool) -> Value {
     let end = Instant::now() + Duration::from_secs(secs);
     loop {
-        let s = c.ok("status", json!({})).await;
+        let s = status(c).await;
         if ok(&s) {
             return s;
         }
@@ -30,12 +32,23 @@ async fn wait_for(c: &mut Client, what: &str, secs: u64, ok: impl Fn(&Value) -> 
     }
 }
 
+/// `status`, noted for [`held_off::repeat_after_hold_offs`].
+async fn status(c: &mut Client) -> Value {
+    let s = c.ok("status", json!({})).await;
+    held_off::note_status(&s);
+    s
+}
+
 fn positions(s: &Value) -> [f64; AXES] {
     std::array::from_fn(|a| s["position"][a].as_f64().unwrap())
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
+#[test]
+fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
+    held_off::block_on_repeating("approach", 3, approach_once);
+}
+
+async fn approach_once() {
     let mut sim_config = SimConfig::shipped();
     assert_eq!(sim_config.file.plant.initial_position, [0.0; AXES]);
     sim_config.file.server.listen = "127.0.0.1:0".parse().unwrap();
@@ -96,7 +109,7 @@ async fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
     assert_eq!(code, -32000, "not before enable: {msg}");
     assert!(msg.contains("send `enable` first"), "{msg}");
     assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
-    let here = positions(&c.ok("status", json!({})).await);
+    let here = positions(&status(&mut c).await);
     let far = (0..AXES)
         .max_by(|&a, &b| {
             let d = |k: usize| (start[k] - here[k]).abs() / config.axes[k].approach_speed();
@@ -121,7 +134,7 @@ async fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
         c.ok("approach", json!({ "trajectory": "dip" })).await["state"],
         "running"
     );
-    let s = c.ok("status", json!({})).await;
+    let s = status(&mut c).await;
     assert_eq!(s["approaching"], true, "{s}");
     assert_eq!(s["trajectory"], "dip", "{s}");
     let (code, _) = c.err("run", json!({ "trajectory": "dip" })).await;
@@ -189,7 +202,7 @@ async fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
     }
     let last = frames.last().unwrap();
     tokio::time::sleep(Duration::from_millis(200)).await;
-    let s = c.ok("status", json!({})).await;
+    let s = status(&mut c).await;
     let at = positions(&s);
     for (axis, a) in config.axes.iter().enumerate() {
         assert!(
@@ -208,10 +221,10 @@ async fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
         c.ok("run", json!({ "trajectory": "dip" })).await["state"],
         "running"
     );
-    let s = c.ok("status", json!({})).await;
+    let s = status(&mut c).await;
     assert_eq!(s["approaching"], false, "{s}");
     tokio::time::sleep(Duration::from_millis(300)).await;
-    assert_eq!(c.ok("status", json!({})).await["state"], "running");
+    assert_eq!(status(&mut c).await["state"], "running");
     assert_eq!(c.ok("estop", json!({})).await["state"], "fault");
     gateway.stop();
     sim.shutdown();

@@ -6,6 +6,8 @@
 //! that axis's output zero, sim-umac killed mid-run (link fault, fault held
 //! after it returns until `reset`) — in both cyclic modes.
 
+#[path = "support/held_off.rs"]
+mod held_off;
 #[path = "support/socket_client.rs"]
 mod socket_client;
 
@@ -81,6 +83,7 @@ async fn wait_for(c: &mut Client, what: &str, ok: impl Fn(&Value) -> bool) -> Va
     let end = Instant::now() + Duration::from_secs(5);
     loop {
         let s = c.ok("status", json!({})).await;
+        held_off::note_status(&s);
         if ok(&s) {
             return s;
         }
@@ -97,14 +100,18 @@ fn sim_command(addr: SocketAddr, command: &str) {
         .unwrap();
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn operator_drives_the_machine_through_the_gateway() {
-    drive(CyclicMode::Ascii).await;
+#[test]
+fn operator_drives_the_machine_through_the_gateway() {
+    drive_repeating_after_hold_offs(CyclicMode::Ascii);
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn operator_drives_the_machine_through_the_gateway_in_dpram_mode() {
-    drive(CyclicMode::Dpram).await;
+#[test]
+fn operator_drives_the_machine_through_the_gateway_in_dpram_mode() {
+    drive_repeating_after_hold_offs(CyclicMode::Dpram);
+}
+
+fn drive_repeating_after_hold_offs(mode: CyclicMode) {
+    held_off::block_on_repeating(&format!("drive ({mode:?})"), 3, || drive(mode));
 }
 
 async fn drive(mode: CyclicMode) {

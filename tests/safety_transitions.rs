@@ -747,3 +747,56 @@ fn effort_with_motion_or_below_the_stall_voltage_is_no_fault() {
     }
     assert_eq!(s.fault(), Some(FaultCause::AmplifierFault { axis: 6 }));
 }
+
+/// Checks every millisecond from `from` to `to` (exclusive) with a quiet
+/// machine holding at zero.
+fn quiet_checks(s: &mut Safety, from: u64, to: u64) {
+    let out = Outputs::default();
+    for t in from..to {
+        let v = s.check(&Feedback::default(), &out, Duration::from_millis(t));
+        assert_eq!(v.state, s.state(), "quiet check at {t} ms");
+    }
+}
+
+/// A following error at `t` ms.
+fn following_error_at(s: &mut Safety, t: u64) {
+    let out = Outputs {
+        voltage: [0.0; AXES],
+        desired: [0.01; AXES],
+    };
+    s.check(&Feedback::default(), &out, Duration::from_millis(t));
+    assert_eq!(s.state(), State::Fault);
+    assert_eq!(s.fault().unwrap().code(), "following_error");
+}
+
+#[test]
+fn a_fault_soon_after_the_loop_was_held_off_is_reported_with_the_hold_off() {
+    // Held off 30 ms (checks at 9 ms and 39 ms), the fault 11 ms later.
+    let mut s = in_state(State::Running);
+    quiet_checks(&mut s, 0, 10);
+    quiet_checks(&mut s, 39, 50);
+    following_error_at(&mut s, 50);
+    let h = s.fault_hold_off().expect("the hold-off is reported");
+    assert_eq!(h.length, 30 * MS);
+    assert_eq!(h.before_fault, 11 * MS);
+    // Reset forgets it with the fault.
+    s.handle(Event::LinkUp, 51 * MS).unwrap();
+    s.handle(Event::Reset, 51 * MS).unwrap();
+    assert_eq!(s.fault_hold_off(), None);
+
+    // No gap longer than two periods: nothing to report (2 ms is a late
+    // wake-up, not a hold-off).
+    let mut s = in_state(State::Running);
+    quiet_checks(&mut s, 0, 10);
+    quiet_checks(&mut s, 11, 50);
+    following_error_at(&mut s, 50);
+    assert_eq!(s.fault_hold_off(), None);
+
+    // A hold-off longer ago than the horizon is not this fault's.
+    let mut s = in_state(State::Running);
+    quiet_checks(&mut s, 0, 10);
+    let after = 40 + hcm_gateway::safety::HOLD_OFF_HORIZON.as_millis() as u64;
+    quiet_checks(&mut s, 40, after + 2);
+    following_error_at(&mut s, after + 2);
+    assert_eq!(s.fault_hold_off(), None);
+}

@@ -173,7 +173,14 @@ impl Core for LoopCore {
                 Ok(json!({
                     "state": s.state.unwrap_or(State::Disconnected).name(),
                     "link_up": s.link_up,
-                    "fault": s.fault.map(|f| json!({ "code": f.code(), "reason": f.to_string() })),
+                    "fault": s.fault.map(|f| json!({
+                        "code": f.code(),
+                        "reason": f.to_string(),
+                        "loop_held_off": s.fault_hold_off.map(|h| json!({
+                            "length_ms": h.length.as_secs_f64() * 1e3,
+                            "ended_ms_before": h.before_fault.as_secs_f64() * 1e3,
+                        })),
+                    })),
                     "controller": self.controller.kind.name(),
                     "trajectory": s.trajectory.and_then(|i| self.trajectories.get(i).cloned()),
                     "approaching": s.approaching,

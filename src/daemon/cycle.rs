@@ -16,7 +16,8 @@ use crate::link::{
 };
 use crate::rt::{Cycle, CycleContext};
 use crate::safety::{
-    Action, Event, FaultCause, Feedback, Outputs, Refusal, Safety, SafetyParams, State, Verdict,
+    Action, Event, FaultCause, Feedback, HoldOff, Outputs, Refusal, Safety, SafetyParams, State,
+    Verdict,
 };
 
 /// The desired motion at one instant, in axis units.
@@ -145,6 +146,8 @@ pub struct Ack {
 pub struct LoopState {
     pub state: Option<State>,
     pub fault: Option<FaultCause>,
+    /// The loop's hold-off shortly before that fault, if there was one.
+    pub fault_hold_off: Option<HoldOff>,
     pub link_up: bool,
     pub missed_cycles: u32,
     pub trajectory: Option<usize>,
@@ -686,6 +689,7 @@ impl Cycle for GatewayCycle {
         *out = LoopState {
             state: Some(self.safety.state()),
             fault: self.safety.fault(),
+            fault_hold_off: self.safety.fault_hold_off(),
             link_up: self.link.is_some(),
             missed_cycles: self.feedback.missed_cycles,
             trajectory: self.running,

@@ -198,8 +198,42 @@ fn status_line(s: &Value) -> String {
     } else {
         "link down"
     };
-    match s["fault"]["reason"].as_str() {
-        Some(reason) => format!("{state}, {link}: {reason}"),
-        None => format!("{state}, {link}"),
+    let held_off = &s["fault"]["loop_held_off"];
+    match (
+        s["fault"]["reason"].as_str(),
+        held_off["length_ms"].as_f64(),
+    ) {
+        (Some(reason), Some(length)) => format!(
+            "{state}, {link}: {reason} ({:.1} ms after the loop was held off {length:.1} ms)",
+            held_off["ended_ms_before"].as_f64().unwrap_or(0.0)
+        ),
+        (Some(reason), None) => format!("{state}, {link}: {reason}"),
+        (None, _) => format!("{state}, {link}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::status_line;
+    use serde_json::json;
+
+    #[test]
+    fn the_status_line_names_the_fault_and_a_hold_off_before_it() {
+        let idle = json!({ "state": "idle", "link_up": true, "fault": null });
+        assert_eq!(status_line(&idle), "idle, link up");
+        let mut fault = json!({
+            "state": "fault",
+            "link_up": true,
+            "fault": { "code": "following_error", "reason": "axis 1: following error", "loop_held_off": null },
+        });
+        assert_eq!(
+            status_line(&fault),
+            "fault, link up: axis 1: following error"
+        );
+        fault["fault"]["loop_held_off"] = json!({ "length_ms": 31.25, "ended_ms_before": 12.0 });
+        assert_eq!(
+            status_line(&fault),
+            "fault, link up: axis 1: following error (12.0 ms after the loop was held off 31.2 ms)"
+        );
     }
 }

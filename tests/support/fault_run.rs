@@ -149,7 +149,7 @@ pub async fn start_moving(c: &mut Client, rig: &Rig) -> Result<Vec<String>, Stri
             return Ok(spontaneous);
         }
         assert_eq!(s["state"], "fault", "not running before the fault: {s}");
-        spontaneous.push(s["fault"]["reason"].as_str().unwrap_or("").to_string());
+        spontaneous.push(s["fault"].to_string());
         assert!(
             spontaneous.len() < 3,
             "faults before any injection: {spontaneous:?}"
@@ -314,7 +314,24 @@ pub fn run_with(scenario: &Scenario, settings: &DaemonSettings) -> Outcome {
         let e = c.call("enable", json!({})).await;
         assert_eq!(e["result"]["state"], "enabled", "enable after reset: {e}");
         tokio::time::sleep(Duration::from_millis(100)).await;
-        let s = c.ok("status", json!({})).await;
+        let mut s = c.ok("status", json!({})).await;
+        // A fault while holding that the daemon reports with a hold-off of
+        // its loop (this VM's stall, held outputs drifting): reset and
+        // enable again, at most twice, and say so.
+        for _ in 0..2 {
+            if s["state"] != "fault" || s["fault"]["loop_held_off"].is_null() {
+                break;
+            }
+            eprintln!(
+                "{}: a fault after a hold-off of the loop while holding after recovery, enabling again: {}",
+                scenario.name, s["fault"]
+            );
+            assert_eq!(c.ok("reset", json!({})).await["state"], "idle");
+            let e = c.call("enable", json!({})).await;
+            assert_eq!(e["result"]["state"], "enabled", "enable after reset: {e}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            s = c.ok("status", json!({})).await;
+        }
         assert!(
             s["state"] == "enabled" && !faults::outputs_safe(&rig.sim),
             "enable after reset powers the amplifiers: {s}, DACs {:?}",
