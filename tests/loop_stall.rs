@@ -2,7 +2,7 @@
 //! deterministically: the whole gateway against sim-umac in lockstep timing
 //! runs the shipped dip with ABSMC+NDO, and at t ≈ 4.3 s (the sliders near
 //! their top speed, 0.12 m/s) the loop thread is held off for 10, 20 or
-//! 30 ms (`rt::HoldOff`, the VM's stall of docs/performance.md in simulated
+//! 30 ms (`rt::LoopStall`, the VM's stall of docs/performance.md in simulated
 //! time). sim-umac runs those milliseconds with the last outputs held, as a
 //! UMAC holds its DACs, and the loop's next reading comes that much later,
 //! after the skipped periods. The 50 ms after the stall must look like the
@@ -15,7 +15,7 @@ use hcm_gateway::commands::demo::{take_records, DemoSession, SessionOptions};
 use hcm_gateway::config::{CyclicMode, Timing, AXES};
 use hcm_gateway::daemon::LoopRecord;
 use hcm_gateway::operator::Call;
-use hcm_gateway::rt::HoldOff;
+use hcm_gateway::rt::LoopStall;
 use hcm_model::AXIS_NAMES;
 
 #[path = "support/dip_run.rs"]
@@ -44,7 +44,7 @@ fn dip(stall: Option<Duration>) -> Vec<LoopRecord> {
             cyclic_mode: Some(CyclicMode::Ascii),
             duration: Some(RUN_S),
             record: true,
-            hold_off: stall.map(|length| HoldOff {
+            stall: stall.map(|length| LoopStall {
                 at: STALL_AT,
                 length,
             }),

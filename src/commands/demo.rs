@@ -138,8 +138,8 @@ pub struct SessionOptions {
     /// Multiplies every axis' following-error limit (`paper`: BC in case 1
     /// is meant to lose the trajectory, not to trip the safety machine).
     pub following_error_scale: Option<f64>,
-    /// Lockstep only: the loop held off once (`rt::HoldOff`, loop time).
-    pub hold_off: Option<crate::rt::HoldOff>,
+    /// Lockstep only: the loop held off once (`rt::LoopStall`, loop time).
+    pub stall: Option<crate::rt::LoopStall>,
 }
 
 impl Default for SessionOptions {
@@ -156,7 +156,7 @@ impl Default for SessionOptions {
             record: false,
             lead_in: None,
             following_error_scale: None,
-            hold_off: None,
+            stall: None,
         }
     }
 }
@@ -261,7 +261,7 @@ impl DemoSession {
         let gateway_options = GatewayOptions {
             // 16 s of cycles at 1 kHz: the recorder drains every 2 ms.
             record_capacity: options.record.then_some(1 << 14),
-            lockstep_hold_off: options.hold_off,
+            lockstep_stall: options.stall,
         };
         let gateway =
             Gateway::start_with(&config, controller, trajectories, factory, gateway_options)?;

@@ -18,7 +18,7 @@ use crate::config::{Config, Timing};
 use crate::link::{LinkSupervisor, Pacing};
 use crate::operator::{spawn_core, CoreHandle, TelemetryFrame};
 use crate::rt::{
-    HoldOff, LockstepClock, LockstepPacer, LoopConfig, LoopEnds, LoopRunner, LoopShared,
+    LockstepClock, LockstepPacer, LoopConfig, LoopEnds, LoopRunner, LoopShared, LoopStall,
     LoopThread, MonotonicPacer, Pacer, RtSettings,
 };
 
@@ -43,7 +43,7 @@ pub struct GatewayOptions {
     pub record_capacity: Option<usize>,
     /// Lockstep timing only: hold the loop thread off once (a platform
     /// stall reproduced in simulated time; ignored in realtime timing).
-    pub lockstep_hold_off: Option<HoldOff>,
+    pub lockstep_stall: Option<LoopStall>,
 }
 
 /// Converts a loop sample into what subscribers receive.
@@ -147,8 +147,8 @@ impl Gateway {
                 // Not real time: the loop blocks on sim-umac's replies and
                 // must not starve it of a CPU.
                 settings.priority = None;
-                let pacer = LockstepPacer::new(LockstepClock::new())
-                    .with_hold_off(options.lockstep_hold_off);
+                let pacer =
+                    LockstepPacer::new(LockstepClock::new()).with_stall(options.lockstep_stall);
                 spawn_loop(config, cycle, pacer, settings)?
             }
         };

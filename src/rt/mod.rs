@@ -10,7 +10,7 @@ pub mod runner;
 pub mod stats;
 pub mod thread;
 
-pub use pacer::{monotonic_now, HoldOff, LockstepClock, LockstepPacer, MonotonicPacer, Pacer};
+pub use pacer::{monotonic_now, LockstepClock, LockstepPacer, LoopStall, MonotonicPacer, Pacer};
 pub use runner::{
     Cycle, CycleContext, LoopConfig, LoopEnds, LoopRunner, LoopShared, LoopSnapshot, LoopThread,
     StepOutcome, LOCKSTEP_IDLE_POLL,

@@ -112,30 +112,27 @@ impl LockstepClock {
 /// floor"), reproduced in simulated time so a lockstep run meets it at the
 /// same cycle every time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct HoldOff {
+pub struct LoopStall {
     pub at: Duration,
     pub length: Duration,
 }
 
 /// Lockstep pacing: no sleep. Waiting for a deadline moves the external
 /// clock to it (as if exactly that much simulated time had passed), or
-/// past it by a [`HoldOff`]'s length.
+/// past it by a [`LoopStall`]'s length.
 #[derive(Debug, Clone, Default)]
 pub struct LockstepPacer {
     clock: LockstepClock,
-    hold_off: Option<HoldOff>,
+    stall: Option<LoopStall>,
 }
 
 impl LockstepPacer {
     pub fn new(clock: LockstepClock) -> Self {
-        Self {
-            clock,
-            hold_off: None,
-        }
+        Self { clock, stall: None }
     }
-    /// Wakes `hold_off.length` late once, at its time.
-    pub fn with_hold_off(mut self, hold_off: Option<HoldOff>) -> Self {
-        self.hold_off = hold_off;
+    /// Wakes `stall.length` late once, at its time.
+    pub fn with_stall(mut self, stall: Option<LoopStall>) -> Self {
+        self.stall = stall;
         self
     }
     pub fn clock(&self) -> &LockstepClock {
@@ -148,9 +145,9 @@ impl Pacer for LockstepPacer {
         self.clock.now()
     }
     fn sleep_until(&mut self, deadline: Duration) -> Duration {
-        let late = match self.hold_off {
+        let late = match self.stall {
             Some(h) if deadline >= h.at => {
-                self.hold_off = None;
+                self.stall = None;
                 h.length
             }
             _ => Duration::ZERO,
