@@ -53,6 +53,8 @@ async fn approach_once() {
     assert_eq!(sim_config.file.plant.initial_position, [0.0; AXES]);
     sim_config.file.server.listen = "127.0.0.1:0".parse().unwrap();
     sim_config.file.timing.mode = TimingMode::Realtime;
+    // Below the loop (80), above the load sharing the machine, as a UMAC.
+    sim_config.file.timing.fifo_priority = Some(70);
     let sim = sim_umac::spawn(sim_config).unwrap();
 
     let dir = tempfile::tempdir().unwrap();

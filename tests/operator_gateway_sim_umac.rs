@@ -76,6 +76,8 @@ fn sim_at(addr: SocketAddr) -> SimHandle {
     let mut c = SimConfig::shipped();
     c.file.server.listen = addr;
     c.file.timing.mode = TimingMode::Realtime;
+    // Below the loop (80), above the load sharing the machine, as a UMAC.
+    c.file.timing.fifo_priority = Some(70);
     sim_umac::spawn(c).unwrap()
 }
 

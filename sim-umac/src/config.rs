@@ -107,6 +107,12 @@ pub struct TimingConfig {
     /// also sets I10 = 8 388 608 / kHz.
     #[serde(default)]
     pub servo_hz: Option<f64>,
+    /// SCHED_FIFO priority (1..=99) for the server and servo-clock threads
+    /// in realtime timing; absent: normal priority. A real UMAC's servo
+    /// clock is hardware: on a host shared with other work this keeps the
+    /// simulated controller from being starved by it.
+    #[serde(default)]
+    pub fifo_priority: Option<u8>,
 }
 
 fn default_mode() -> TimingMode {
@@ -118,6 +124,7 @@ impl Default for TimingConfig {
         Self {
             mode: default_mode(),
             servo_hz: None,
+            fifo_priority: None,
         }
     }
 }
@@ -356,6 +363,14 @@ impl SimConfig {
                 );
             }
         }
+        if let Some(p) = f.timing.fifo_priority {
+            if !(1..=99).contains(&p) {
+                return bad(
+                    "timing.fifo_priority",
+                    format!("{p} is outside the SCHED_FIFO priorities 1 to 99"),
+                );
+            }
+        }
         if let Some(d) = f.plant.deviation {
             if !(0.0..=0.5).contains(&d) {
                 return bad("plant.deviation", format!("{d} is outside 0 to 0.5"));
@@ -451,6 +466,13 @@ mod tests {
         assert_eq!(
             err,
             "t.toml: key `timing.servo_hz`: 5 Hz is outside 100 Hz to 100 kHz"
+        );
+        let err = SimConfig::from_toml_str("[timing]\nfifo_priority = 0\n", "t.toml", None)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "t.toml: key `timing.fifo_priority`: 0 is outside the SCHED_FIFO priorities 1 to 99"
         );
         let err = SimConfig::from_toml_str(
             "[plant]\ninitial_position = [0.5, 0, 0, 0, 0, 0, 0, 0]\n",

@@ -176,9 +176,13 @@ pub fn spawn(config: SimConfig) -> Result<SimHandle, ServerError> {
         .enable_all()
         .build()
         .map_err(ServerError::Start)?;
+    let priority = config.file.timing.fifo_priority.filter(|_| !lockstep);
     let server = std::thread::Builder::new()
         .name("sim-umac-server".into())
-        .spawn(move || runtime.block_on(accept_loop(listener, shared, stop_rx)))
+        .spawn(move || {
+            raise_to_fifo(priority, "server");
+            runtime.block_on(accept_loop(listener, shared, stop_rx))
+        })
         .map_err(ServerError::Start)?;
     let clock_stop = Arc::new(AtomicBool::new(false));
     let clock_stats = Arc::new(Mutex::new(ClockStats::default()));
@@ -192,7 +196,10 @@ pub fn spawn(config: SimConfig) -> Result<SimHandle, ServerError> {
         Some(
             std::thread::Builder::new()
                 .name("sim-umac-clock".into())
-                .spawn(move || run_clock(&machine, &schedule, &stop, &stats))
+                .spawn(move || {
+                    raise_to_fifo(priority, "servo clock");
+                    run_clock(&machine, &schedule, &stop, &stats)
+                })
                 .map_err(ServerError::Start)?,
         )
     };
@@ -270,6 +277,33 @@ impl ServoSchedule {
     /// When the next cycle is due.
     fn next_deadline(&self) -> Instant {
         self.start + self.period * (self.done + 1).min(u64::from(u32::MAX)) as u32
+    }
+}
+
+/// Puts the calling thread under SCHED_FIFO at `priority` (`timing.fifo_priority`);
+/// where that is not permitted, says so and runs on at normal priority.
+fn raise_to_fifo(priority: Option<u8>, thread: &str) {
+    use thread_priority::unix::{
+        set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy,
+        ScheduleParams, ThreadSchedulePolicy,
+    };
+    let Some(priority) = priority else {
+        return;
+    };
+    let params = ScheduleParams {
+        sched_priority: i32::from(priority),
+    };
+    match set_thread_priority_and_policy(
+        thread_native_id(),
+        thread_priority::ThreadPriority::from_posix(params),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    ) {
+        Ok(()) => tracing::debug!(thread, priority, "sim-umac thread at SCHED_FIFO"),
+        Err(e) => tracing::warn!(
+            thread,
+            priority,
+            "timing.fifo_priority: SCHED_FIFO refused ({e:?}); the {thread} thread runs at normal priority"
+        ),
     }
 }
 

@@ -5,7 +5,7 @@
 mod common;
 
 use bytes::Bytes;
-use common::{start, Client};
+use common::{start, start_with, Client};
 use hcm_model::{Plant, PlantOptions, Sensors, AXES};
 use pmac_protocol::Request;
 use sim_umac::{SimConfig, TimingMode};
@@ -237,4 +237,61 @@ async fn realtime_servo_clock_runs_at_the_configured_rate() {
         "{seen:.1} Hz vs {want:.1} Hz"
     );
     assert_eq!(c.command("SIM STEP 1").await, "\u{7}ERR001\r");
+}
+
+/// The scheduling policies of this process's threads named `name` (other
+/// tests of this binary run simulators of their own at the same time).
+fn policies_of_threads(name: &str) -> Vec<i32> {
+    let mut policies = vec![];
+    for task in std::fs::read_dir("/proc/self/task").unwrap().flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        if comm.trim() == name {
+            let tid: i32 = task.file_name().to_str().unwrap().parse().unwrap();
+            // SAFETY: sched_getscheduler only reads the policy of a task id.
+            policies.push(unsafe { libc::sched_getscheduler(tid) });
+        }
+    }
+    policies
+}
+
+/// Whether this process may use SCHED_FIFO at all (root, CAP_SYS_NICE or an
+/// RLIMIT_RTPRIO): tried on a scratch thread.
+fn fifo_permitted() -> bool {
+    std::thread::spawn(|| {
+        let param = libc::sched_param { sched_priority: 1 };
+        // SAFETY: sets the calling (scratch) thread's own policy.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+    })
+    .join()
+    .unwrap()
+}
+
+#[tokio::test]
+async fn fifo_priority_puts_the_server_and_clock_threads_under_sched_fifo() {
+    let sim = start_with(TimingMode::Realtime, |c| {
+        c.file.timing.fifo_priority = Some(20)
+    });
+    let mut c = Client::handshake(&sim).await;
+    // Both threads are up once the server answered and the clock counted.
+    assert!(c.value("SIM CYCLES").await >= 0.0);
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    for name in ["sim-umac-server", "sim-umac-clock"] {
+        let policies = policies_of_threads(name);
+        if fifo_permitted() {
+            assert!(policies.contains(&libc::SCHED_FIFO), "{name}: {policies:?}");
+        } else {
+            // Not permitted here: a warning, and the simulator runs anyway.
+            assert!(
+                !policies.contains(&libc::SCHED_FIFO),
+                "{name}: {policies:?}"
+            );
+        }
+    }
+    let n0 = c.value("SIM CYCLES").await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let n1 = c.value("SIM CYCLES").await;
+    assert!(
+        n1 - n0 > 100.0,
+        "the clock runs: {n0} → {n1} cycles in 100 ms"
+    );
 }

@@ -219,6 +219,9 @@ impl DemoSession {
         if let Some(hz) = options.servo_hz {
             sim_config.file.timing.servo_hz = Some(hz);
         }
+        // The embedded UMAC's threads just below the loop's priority where
+        // SCHED_FIFO is permitted: a real UMAC is not starved by the host.
+        sim_config.file.timing.fifo_priority = Some(config.rt.priority.saturating_sub(10).max(1));
         let sim = sim_umac::spawn(sim_config).map_err(|e| DemoError::Sim(e.to_string()))?;
         let sim_addr = sim.local_addr();
         config.umac.address = sim_addr.to_string();

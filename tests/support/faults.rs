@@ -86,6 +86,9 @@ pub fn sim_on(addr: SocketAddr, initial: [f64; 8]) -> SimHandle {
     let mut c = SimConfig::shipped();
     c.file.server.listen = addr;
     c.file.timing.mode = TimingMode::Realtime;
+    // Below the daemon's loop (80), above the tests and compilers sharing
+    // the machine: a real UMAC is never starved by the host's load.
+    c.file.timing.fifo_priority = Some(70);
     c.file.plant.initial_position = initial;
     sim_umac::spawn(c).expect("sim-umac starts")
 }
