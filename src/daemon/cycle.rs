@@ -572,7 +572,10 @@ impl Cycle for GatewayCycle {
             Ok(CycleOutcome::Fresh(raw)) => {
                 self.fresh = true;
                 self.feedback.read_after = self.request_sent;
-                self.feedback.read_by = ctx.now + began.elapsed();
+                // On the cycle's clock: from its wake, not from the
+                // exchange's start (a hold-off in between would otherwise
+                // shrink the window the reading is judged in).
+                self.feedback.read_by = ctx.now + ctx.woke.elapsed();
                 self.raw = raw;
                 let counts = self.unwrap.update(&raw.encoder);
                 for ((p, c), scale) in self

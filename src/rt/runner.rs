@@ -21,7 +21,7 @@ use super::thread::{self, RtReport, RtSettings};
 pub const LOCKSTEP_IDLE_POLL: Duration = Duration::from_millis(1);
 
 /// What a cycle knows about its timing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CycleContext {
     /// Cycle number, from 0.
     pub cycle: u64,
@@ -32,6 +32,9 @@ pub struct CycleContext {
     pub period: Duration,
     /// Consecutive cycles, up to the previous one, that overran.
     pub overrun_streak: u32,
+    /// The wall-clock instant that corresponds to `now`: `now` plus the
+    /// time elapsed since is "now" on the cycle's clock later in the cycle.
+    pub woke: std::time::Instant,
 }
 
 /// The work done each cycle: the link exchange and the controller plug in
@@ -207,6 +210,7 @@ impl<C: Cycle, P: Pacer> LoopRunner<C, P> {
     pub fn step(&mut self) -> StepOutcome {
         let deadline = self.next_deadline;
         let now = self.pacer.sleep_until(deadline);
+        let woke = std::time::Instant::now();
         self.stats
             .wake_latency
             .record(now.saturating_sub(deadline).as_nanos() as u64);
@@ -222,6 +226,7 @@ impl<C: Cycle, P: Pacer> LoopRunner<C, P> {
             now,
             period: self.config.period,
             overrun_streak: self.overrun_streak,
+            woke,
         };
 
         for _ in 0..self.config.commands_per_cycle {
