@@ -178,24 +178,34 @@ pub struct Sample {
     pub voltage: [f64; AXES],
 }
 
-/// `gap` in whole control periods, rounded to the nearest and at least one:
-/// the wake-up jitter of an on-time cycle (well under half a period) counts
-/// as one period, a loop held off for 20 ms at 1 kHz as 21.
+/// The slot of the loop's deadline grid a cycle woke in: its deadline, plus
+/// the whole periods it woke late. A wake-up late by less than a period
+/// stays in its deadline's slot (jitter is not time between samples); a
+/// loop held off 20.3 ms in its sleep at 1 kHz wakes 20 slots on, and the
+/// runner's next deadline (it skips the missed periods) is the slot after.
+pub fn grid_slot(ctx: &CycleContext) -> Duration {
+    let late = ctx.now.saturating_sub(ctx.deadline);
+    let whole = late.as_nanos() / ctx.period.as_nanos().max(1);
+    ctx.deadline + ctx.period * u32::try_from(whole).unwrap_or(u32::MAX)
+}
+
+/// `gap` in whole control periods, rounded to the nearest and at least one
+/// (the gap between two grid slots is a whole number already).
 pub fn whole_periods(gap: Duration, period: Duration) -> u32 {
     let period = period.as_nanos().max(1);
     let n = (gap.as_nanos() + period / 2) / period;
     u32::try_from(n).unwrap_or(u32::MAX).max(1)
 }
 
-/// The time the controller's state stands at: the request time of the
-/// reading it last stepped on, plus a period for each cycle stepped without
-/// a fresh one. Empty until the first reading after a reset.
+/// The time the controller's state stands at: the grid slot of the request
+/// of the reading it last stepped on, plus a period for each cycle stepped
+/// without a fresh one. Empty until the first reading after a reset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SampleClock(Option<Duration>);
 
 impl SampleClock {
     /// Whole periods from the last reading to this cycle's (`fresh`: its
-    /// request time), by the times their requests went out: more than one
+    /// request's grid slot), by the slots their requests went out in: more than one
     /// after the loop was held off, wherever in the cycle that happened;
     /// one for a cycle without a fresh reading (as a late reply's cycle
     /// always was). Moves the clock on by as much.
@@ -274,6 +284,10 @@ pub struct GatewayCycle {
     link_losses: u64,
     /// When the cyclic request in flight was sent (cycle clock).
     request_sent: Duration,
+    /// The grid slot of that request ([`grid_slot`]), and of the request
+    /// whose reading is the latest.
+    request_slot: Duration,
+    reading_slot: Duration,
     /// Feedback has been read on the present link.
     fed_since_link_up: bool,
     /// A raw command waiting for its reply: (ack id, cycles waited, line).
@@ -285,8 +299,8 @@ pub struct GatewayCycle {
     /// Every cycle's record, when recording (`set_recorder`).
     recorder: Option<RecordSink>,
     fresh: bool,
-    /// When the previous cycle woke, and the whole periods from then to
-    /// this cycle's wake (1, or more after the loop was held off).
+    /// The grid slot the previous cycle woke in, and the whole periods from
+    /// then to this cycle's (1, or more after the loop was held off).
     last_wake: Option<Duration>,
     periods_since: u32,
     /// Where the controller's state stands in time.
@@ -352,6 +366,8 @@ impl GatewayCycle {
             verdict: None,
             link_losses: 0,
             request_sent: Duration::ZERO,
+            request_slot: Duration::ZERO,
+            reading_slot: Duration::ZERO,
             fed_since_link_up: false,
             pending_raw: None,
             swaps: swap.swaps,
@@ -597,10 +613,11 @@ impl Cycle for GatewayCycle {
 
     fn exchange(&mut self, ctx: &CycleContext) {
         self.fresh = false;
+        let slot = grid_slot(ctx);
         self.periods_since = self.last_wake.map_or(1, |last| {
-            whole_periods(ctx.now.saturating_sub(last), ctx.period)
+            whole_periods(slot.saturating_sub(last), ctx.period)
         });
-        self.last_wake = Some(ctx.now);
+        self.last_wake = Some(slot);
         if let Some(link) = self.link.as_mut() {
             // Periods the loop was held off: in lockstep the plant runs
             // them in this exchange with the last outputs held.
@@ -629,6 +646,7 @@ impl Cycle for GatewayCycle {
         // flight: its reading is taken no earlier than it was sent.
         if link.missed() == 0 {
             self.request_sent = ctx.now;
+            self.request_slot = grid_slot(ctx);
         }
         let began = Instant::now();
         let deadline = began + self.exchange_deadline;
@@ -636,6 +654,7 @@ impl Cycle for GatewayCycle {
             Ok(CycleOutcome::Fresh(raw)) => {
                 self.fresh = true;
                 self.feedback.read_after = self.request_sent;
+                self.reading_slot = self.request_slot;
                 // On the cycle's clock: from its wake, not from the
                 // exchange's start (a hold-off in between would otherwise
                 // shrink the window the reading is judged in).
@@ -679,7 +698,7 @@ impl Cycle for GatewayCycle {
 
     fn compute(&mut self, ctx: &CycleContext) {
         let dt = ctx.period.as_secs_f64();
-        let fresh = self.fresh.then_some(self.feedback.read_after);
+        let fresh = self.fresh.then_some(self.reading_slot);
         let elapsed = f64::from(self.controller_clock.advance(fresh, ctx.period)) * dt;
         self.feedback.overrun_streak = ctx.overrun_streak;
         // Advance the trajectory by the speed the last verdict allowed.
@@ -821,6 +840,25 @@ impl Cycle for GatewayCycle {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_late_wake_stays_in_its_deadlines_slot_a_held_off_one_moves_on() {
+        let us = Duration::from_micros;
+        let ctx = |deadline: u64, now: u64| CycleContext {
+            cycle: 0,
+            deadline: us(deadline),
+            now: us(now),
+            period: us(1000),
+            overrun_streak: 0,
+            woke: Instant::now(),
+        };
+        assert_eq!(grid_slot(&ctx(5_300, 5_300)), us(5_300));
+        assert_eq!(grid_slot(&ctx(5_300, 6_290)), us(5_300));
+        // Held off 20.3 ms in the sleep: 20 slots on; the runner's next
+        // deadline is 21 periods after this one's.
+        assert_eq!(grid_slot(&ctx(5_300, 25_600)), us(25_300));
+        assert_eq!(whole_periods(us(26_300) - us(25_300), us(1000)), 1);
+    }
 
     #[test]
     fn the_sample_clock_counts_the_periods_between_the_readings_requests() {
