@@ -654,11 +654,24 @@ impl Cycle for GatewayCycle {
             Ok(CycleOutcome::Fresh(raw)) => {
                 self.fresh = true;
                 self.feedback.read_after = self.request_sent;
-                self.reading_slot = self.request_slot;
                 // On the cycle's clock: from its wake, not from the
                 // exchange's start (a hold-off in between would otherwise
                 // shrink the window the reading is judged in).
                 self.feedback.read_by = ctx.now + ctx.woke.elapsed();
+                // A reply more than a period after its request: the host
+                // was held off in between, and the reading may be as late
+                // as the reply (sim-umac shares the host and answers from
+                // the plant of that moment). Taking the later slot errs on
+                // the side of a longer interval, which only damps the
+                // estimator's step; the shorter one made a velocity spike.
+                // (In lockstep the reply's wall time is no plant time.)
+                let late = self.feedback.read_by.saturating_sub(self.request_sent);
+                self.reading_slot = if late > ctx.period && !link.is_lockstep() {
+                    let slot = late.as_nanos() / ctx.period.as_nanos().max(1);
+                    self.request_slot + ctx.period * u32::try_from(slot).unwrap_or(u32::MAX)
+                } else {
+                    self.request_slot
+                };
                 self.raw = raw;
                 let counts = self.unwrap.update(&raw.encoder);
                 for ((p, c), scale) in self
