@@ -1,7 +1,7 @@
 //! The daemon's response to a stall of its control loop, reproduced
 //! deterministically: the whole gateway against sim-umac in lockstep timing
-//! runs the shipped dip with ABSMC+NDO, and at t ≈ 4.3 s (the sliders near
-//! their top speed, 0.12 m/s) the loop thread is held off for 10, 20 or
+//! runs the shipped dip with ABSMC+NDO, and at t ≈ 4.9 s (the sliders
+//! decelerating from 0.1 m/s) the loop thread is held off for 10, 20 or
 //! 30 ms (`rt::LoopStall`, the VM's stall of docs/performance.md in simulated
 //! time). sim-umac runs those milliseconds with the last outputs held, as a
 //! UMAC holds its DACs, and the loop's next reading comes that much later,
