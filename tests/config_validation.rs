@@ -505,3 +505,93 @@ fn travel_beyond_the_limit_switches_is_refused() {
     let inside = shipped_text().replacen("position_max = 0.2", "position_max = 0.15", 1);
     Config::parse(&inside, Path::new("t.toml")).unwrap();
 }
+
+/// `[estimator] bandwidth`: absent, the default for `rt.rate_hz`; given, it
+/// must be positive, finite and below the Nyquist rate π·rate, and errors
+/// name the file, the key and the rule.
+#[test]
+fn estimator_bandwidth_defaults_to_the_rate_and_is_validated() {
+    use hcm_gateway::control::EstimatorConfig;
+    let shipped = Config::load(&shipped()).unwrap();
+    assert_eq!(shipped.estimator.bandwidth, None);
+    assert_eq!(shipped.estimator().bandwidth, 400.0);
+    let text = shipped_text();
+    let at_500 = text.replace("rate_hz = 1000 ", "rate_hz = 500 ");
+    assert_ne!(at_500, text);
+    let c = Config::parse(&at_500, Path::new("t.toml")).unwrap();
+    assert_eq!(c.estimator(), EstimatorConfig { bandwidth: 800.0 });
+    let with = |text: &str, bandwidth: &str| {
+        text.replace("# bandwidth = 400.0 ", &format!("bandwidth = {bandwidth} "))
+    };
+    assert_ne!(with(&text, "650.0"), text);
+    let c = Config::parse(&with(&at_500, "650.0"), Path::new("t.toml")).unwrap();
+    assert_eq!(c.estimator(), EstimatorConfig { bandwidth: 650.0 });
+
+    for bad in ["0.0", "-400.0", "nan", "inf", "3141.6"] {
+        let e = error_of(&with(&text, bad));
+        assert!(
+            e.starts_with("test.toml: 1 invalid setting(s)")
+                && e.contains("key `estimator.bandwidth`: must be a finite number of rad/s > 0 and below the Nyquist rate π·rt.rate_hz = 3141.6 rad/s (rt.rate_hz = 1000)")
+                && e.contains("leave it out for the default at this rate (400 rad/s)"),
+            "{bad}: {e}"
+        );
+    }
+    // Just below π·rate is accepted; at 500 Hz the limit halves.
+    assert!(Config::parse(&with(&text, "3141.5"), Path::new("t.toml")).is_ok());
+    let e = error_of(&with(&at_500, "1600.0"));
+    assert!(
+        e.contains("key `estimator.bandwidth`")
+            && e.contains("= 1570.8 rad/s (rt.rate_hz = 500)")
+            && e.contains("(800 rad/s)"),
+        "{e}"
+    );
+    let e = error_of(&text.replace("[estimator]", "[estimator]\nbandwith = 400.0"));
+    assert!(e.starts_with("test.toml: key `estimator.bandwith`"), "{e}");
+    assert!(e.contains("unknown field"), "{e}");
+    let e = error_of(&with(&text, "\"fast\""));
+    assert!(e.starts_with("test.toml: key `estimator.bandwidth`"), "{e}");
+}
+
+/// The configured bandwidth reaches the estimator `simulate --gateway-config`
+/// runs (the daemon's path, `PaperController` built from
+/// `Config::estimator`, is shown in `tests/wheel_antiphase.rs`): the file's
+/// 150 rad/s gives the run of `--estimator-bandwidth 150`, not the
+/// default's.
+#[test]
+fn the_configured_estimator_bandwidth_is_the_one_simulated() {
+    use hcm_gateway::commands::simulate::{execute, CaseArg, LawArg, ResistiveArg, SimulateArgs};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let run = |gateway_config: Option<PathBuf>, estimator_bandwidth: Option<f64>| {
+        let text = execute(&SimulateArgs {
+            case: CaseArg::Two,
+            controller: Some(LawArg::AbsmcNdo),
+            out: None,
+            json: true,
+            config: None,
+            trajectory: None,
+            duration: Some(0.3),
+            estimator_bandwidth,
+            resistive_term: ResistiveArg::Damped,
+            delta_initial: 0.0,
+            boundary_layer: None,
+            gateway_config,
+        })
+        .unwrap();
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()["rmse"].clone()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let text = shipped_text()
+        .replace(
+            "dip = \"trajectory-dip.toml\"",
+            &format!(
+                "dip = \"{}\"",
+                root.join("config/trajectory-dip.toml").display()
+            ),
+        )
+        .replace("# bandwidth = 400.0 ", "bandwidth = 150.0 ");
+    let file = dir.path().join("gw.toml");
+    std::fs::write(&file, &text).unwrap();
+    let configured = run(Some(file), None);
+    assert_eq!(configured, run(None, Some(150.0)));
+    assert_ne!(configured, run(None, None));
+}

@@ -70,12 +70,12 @@ async fn approach_brings_the_machine_to_the_start_and_run_is_accepted() {
     let dip = hcm_model::Trajectory::from_file(&config.trajectories["dip"], &hcm).unwrap();
     let dip = ModelTrajectory(dip);
     let start = dip.sample(0.0).position;
-    let controller = PaperController::new(&config.controller, &hcm).unwrap();
+    let controller = PaperController::new(&config.controller, &hcm, config.estimator()).unwrap();
     let gateway = Gateway::start(
         &config,
         Box::new(controller),
         vec![Box::new(dip)],
-        PaperController::factory(hcm),
+        PaperController::factory(hcm, config.estimator()),
     )
     .unwrap();
     let server = OperatorServer::bind(

@@ -7,7 +7,6 @@ use std::collections::HashSet;
 use std::path::Path;
 
 use hcm_gateway::commands::simulate::{execute, CaseArg, ResistiveArg, SimulateArgs};
-use hcm_gateway::control::EstimatorConfig;
 use hcm_gateway::plots::{self, Figure, FigureOptions, PlotError, Signal, Trace};
 use hcm_gateway::simulate::Case;
 
@@ -299,7 +298,7 @@ fn simulate_out_writes_the_figures_beside_the_csv() {
         config: None,
         trajectory: None,
         duration: Some(0.3),
-        estimator_bandwidth: EstimatorConfig::default().bandwidth,
+        estimator_bandwidth: None,
         resistive_term: ResistiveArg::Damped,
         delta_initial: 0.0,
         boundary_layer: None,

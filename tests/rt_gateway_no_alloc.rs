@@ -42,7 +42,7 @@ fn gateway_cycles_allocate_nothing(mode: CyclicMode) {
     config.trajectories.clear();
 
     let hcm = hcm_model::HcmConfig::shipped();
-    let controller = PaperController::new(&config.controller, &hcm).unwrap();
+    let controller = PaperController::new(&config.controller, &hcm, config.estimator()).unwrap();
     let (supervisor, port) =
         LinkSupervisor::spawn(config.umac.clone(), config.axes.clone()).unwrap();
     let (ack_tx, mut acks) = rtrb::RingBuffer::new(16);

@@ -2,7 +2,6 @@
 //! every cycle, and the table's form (short runs, so the test stays fast).
 
 use hcm_gateway::commands::simulate::{execute, CaseArg, LawArg, ResistiveArg, SimulateArgs};
-use hcm_gateway::control::EstimatorConfig;
 
 fn args(case: CaseArg) -> SimulateArgs {
     SimulateArgs {
@@ -13,7 +12,7 @@ fn args(case: CaseArg) -> SimulateArgs {
         config: None,
         trajectory: None,
         duration: Some(0.5),
-        estimator_bandwidth: EstimatorConfig::default().bandwidth,
+        estimator_bandwidth: None,
         resistive_term: ResistiveArg::Damped,
         delta_initial: 0.0,
         boundary_layer: None,
@@ -132,7 +131,7 @@ fn bad_options_are_refused_with_a_clear_error() {
     );
     assert_refused(
         SimulateArgs {
-            estimator_bandwidth: 0.0,
+            estimator_bandwidth: Some(0.0),
             ..args(CaseArg::Two)
         },
         "estimator.bandwidth",

@@ -20,7 +20,6 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::config::{Config, ControllerKind, CyclicMode, Timing, AXES};
-use crate::daemon::core::ControllerFactory;
 use crate::daemon::paper::{ModelTrajectory, PaperController};
 use crate::daemon::record::{missing_cycles, rms, trajectory_run};
 use crate::daemon::{
@@ -138,6 +137,12 @@ pub struct SessionOptions {
     /// Multiplies every axis' following-error limit (`paper`: BC in case 1
     /// is meant to lose the trajectory, not to trip the safety machine).
     pub following_error_scale: Option<f64>,
+    /// Added to the dip's start as sim-umac's power-on position, per axis
+    /// (m or rad): e.g. a tie rod wound up between the wheels, held by the
+    /// brakes until `enable`.
+    pub initial_offset: Option<[f64; AXES]>,
+    /// `[estimator] bandwidth` (rad/s; default: the configuration's).
+    pub estimator_bandwidth: Option<f64>,
 }
 
 impl Default for SessionOptions {
@@ -154,6 +159,8 @@ impl Default for SessionOptions {
             record: false,
             lead_in: None,
             following_error_scale: None,
+            initial_offset: None,
+            estimator_bandwidth: None,
         }
     }
 }
@@ -196,6 +203,9 @@ impl DemoSession {
             config.rt.core = options.core;
         }
         config.controller.kind = options.controller;
+        if options.estimator_bandwidth.is_some() {
+            config.estimator.bandwidth = options.estimator_bandwidth;
+        }
         if let Some(scale) = options.following_error_scale {
             for axis in &mut config.axes {
                 axis.following_error_limit *= scale;
@@ -210,6 +220,17 @@ impl DemoSession {
         let mut sim_config = sim_umac::SimConfig::shipped();
         // The machine stands at the start of the dip when powered on.
         sim_config.file.plant.initial_position = dip.sample(0.0).position;
+        if let Some(offset) = options.initial_offset {
+            for (q, dq) in sim_config
+                .file
+                .plant
+                .initial_position
+                .iter_mut()
+                .zip(offset)
+            {
+                *q += dq;
+            }
+        }
         sim_config.file.server.listen = SocketAddr::from(([127, 0, 0, 1], 0));
         config.rt.timing = options.timing;
         sim_config.file.timing.mode = match options.timing {
@@ -247,14 +268,10 @@ impl DemoSession {
         // As `run` builds them: the configured law and gains, and a factory
         // for `controller.set` / `gains.set`.
         let controller: Box<dyn LoopController> = Box::new(
-            PaperController::new(&config.controller, &hcm)
+            PaperController::new(&config.controller, &hcm, config.estimator())
                 .map_err(|e| DemoError::Controller(e.to_string()))?,
         );
-        let factory: ControllerFactory = Box::new(move |gains| {
-            PaperController::new(gains, &hcm)
-                .map(|c| Box::new(c) as Box<dyn LoopController>)
-                .map_err(|e| e.to_string())
-        });
+        let factory = PaperController::factory(hcm, config.estimator());
         let gateway_options = GatewayOptions {
             // 16 s of cycles at 1 kHz: the recorder drains every 2 ms.
             record_capacity: options.record.then_some(1 << 14),

@@ -64,9 +64,11 @@ pub struct SimulateArgs {
     /// Simulated time in seconds (default: the trajectory's duration).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
-    /// Velocity estimator bandwidth (rad/s).
-    #[arg(long, value_name = "RAD_PER_S", default_value_t = EstimatorConfig::default().bandwidth)]
-    pub estimator_bandwidth: f64,
+    /// Velocity estimator bandwidth (rad/s; default: the default for the
+    /// control rate, 400 rad/s at 1 kHz and faster, as the daemon's
+    /// `[estimator]`).
+    #[arg(long, value_name = "RAD_PER_S")]
+    pub estimator_bandwidth: Option<f64>,
     /// The voltage law's resistive term: `damped` R(i − s) keeps the motor's
     /// electrical pole; `paper` R·i is eq. (36) as printed.
     #[arg(long, value_enum, default_value_t = ResistiveArg::Damped)]
@@ -79,12 +81,13 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "AMPS")]
     pub boundary_layer: Option<f64>,
     /// Take every law's gains and the control options from this daemon
-    /// configuration's [controller] (and the machine from its [model],
-    /// unless --config is given), as `hcm-gateway run` would.
+    /// configuration's [controller], the estimator from its [estimator]
+    /// (and the machine from its [model], unless --config is given), as
+    /// `hcm-gateway run` would.
     #[arg(
         long,
         value_name = "FILE",
-        conflicts_with_all = ["resistive_term", "delta_initial", "boundary_layer"]
+        conflicts_with_all = ["resistive_term", "delta_initial", "boundary_layer", "estimator_bandwidth"]
     )]
     pub gateway_config: Option<PathBuf>,
 }
@@ -141,9 +144,11 @@ pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
         let options = RunOptions {
             duration: args.duration,
             record: args.out.is_some(),
-            estimator: EstimatorConfig {
-                bandwidth: args.estimator_bandwidth,
-            },
+            estimator: match &gateway {
+                Some(g) => g.estimator.bandwidth,
+                None => args.estimator_bandwidth,
+            }
+            .map(|bandwidth| EstimatorConfig { bandwidth }),
             resistive_term: match args.resistive_term {
                 ResistiveArg::Damped => ResistiveTerm::Damped,
                 ResistiveArg::Paper => ResistiveTerm::Paper,

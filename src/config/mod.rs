@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 /// The `[controller]` section: the law, every law's gains and the options
 /// (one definition, shared with the controllers and `simulate`).
 pub use crate::control::settings::{ControllerSettings, JOINTS};
+/// The estimator options the `[estimator]` section resolves to.
+pub use crate::control::EstimatorConfig;
 /// The laws by the name the configuration and the operator socket use.
 pub use crate::control::Law as ControllerKind;
 pub use validate::{Violation, MAX_RATE_HZ, MIN_RATE_HZ};
@@ -72,10 +74,24 @@ pub struct Config {
     #[serde(default)]
     pub controller: ControllerSettings,
     #[serde(default)]
+    pub estimator: EstimatorSection,
+    #[serde(default)]
     pub model: ModelConfig,
     /// The mechanism read from `model.mechanism` by [`Config::load`].
     #[serde(skip)]
     loaded_mechanism: Option<HcmConfig>,
+}
+
+/// The `[estimator]` section: the velocity estimator between the encoders
+/// and the controller (`control::StateEstimator`, one bandwidth for every
+/// axis).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorSection {
+    /// Tracking-filter bandwidth ω (rad/s), below π·`rt.rate_hz`; absent:
+    /// the default for the control rate ([`EstimatorConfig::for_rate`]:
+    /// 400 rad/s at 1 kHz and faster, 800 rad/s at 500 Hz).
+    pub bandwidth: Option<f64>,
 }
 
 /// The `[model]` section: the mechanism the controllers, the trajectories
@@ -439,6 +455,15 @@ impl Config {
     /// The control period.
     pub fn period(&self) -> Duration {
         self.rt.period()
+    }
+
+    /// The estimator the daemon runs: `[estimator]`'s bandwidth, or the
+    /// default for `rt.rate_hz`.
+    pub fn estimator(&self) -> EstimatorConfig {
+        match self.estimator.bandwidth {
+            Some(bandwidth) => EstimatorConfig { bandwidth },
+            None => EstimatorConfig::for_rate(f64::from(self.rt.rate_hz)),
+        }
     }
 
     /// The mechanism: the `model.mechanism` file as loaded, or the shipped one.

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::Path;
 
-use super::{AxisKind, Config, ConfigError, AXES};
+use super::{AxisKind, Config, ConfigError, EstimatorConfig, AXES};
 
 /// Slowest control rate worth running (the mechanism's bandwidth).
 pub const MIN_RATE_HZ: u32 = 100;
@@ -86,6 +86,7 @@ pub(crate) fn config(c: &Config, v: &mut Violations) {
     axes(c, v);
     safety(c, v);
     operator(c, v);
+    estimator(c, v);
     trajectories(c, v);
     for e in c.controller.errors() {
         v.push(format!("controller.{}", e.key), e.rule);
@@ -437,6 +438,25 @@ fn operator(c: &Config, v: &mut Violations) {
             format!(
                 "must be > 0 and at most rt.rate_hz ({rate}), got {}",
                 o.telemetry_max_hz
+            ),
+        );
+    }
+}
+
+/// The estimator's bandwidth must be one the sampling can carry: ω below
+/// the Nyquist rate π·rate (ωT < π).
+fn estimator(c: &Config, v: &mut Violations) {
+    let Some(bandwidth) = c.estimator.bandwidth else {
+        return;
+    };
+    let rate = f64::from(c.rt.rate_hz);
+    let limit = EstimatorConfig::nyquist_limit(rate);
+    if !(bandwidth.is_finite() && bandwidth > 0.0 && bandwidth < limit) {
+        v.push(
+            "estimator.bandwidth",
+            format!(
+                "must be a finite number of rad/s > 0 and below the Nyquist rate π·rt.rate_hz = {limit:.1} rad/s (rt.rate_hz = {rate}), got {bandwidth}; leave it out for the default at this rate ({} rad/s)",
+                EstimatorConfig::for_rate(rate).bandwidth
             ),
         );
     }

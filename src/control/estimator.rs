@@ -30,12 +30,37 @@ pub struct EstimatorConfig {
 }
 
 impl Default for EstimatorConfig {
+    /// The bandwidth for the shipped 1 kHz (and any faster) control rate.
     fn default() -> Self {
-        Self { bandwidth: 400.0 }
+        Self {
+            bandwidth: Self::BANDWIDTH_AT_1_KHZ,
+        }
     }
 }
 
 impl EstimatorConfig {
+    /// The default bandwidth at 1 kHz and faster (rad/s).
+    pub const BANDWIDTH_AT_1_KHZ: f64 = 400.0;
+
+    /// The default for a control rate of `rate_hz`: 400 rad/s at 1 kHz and
+    /// faster; below 1 kHz it rises as 1/rate (800 rad/s at 500 Hz), at
+    /// most `2·rate` (ωT ≤ 2). Below ≈ 550 Hz a low bandwidth lets the law
+    /// hold the wheels' anti-phase mode in a period-2 limit cycle at the
+    /// sampling rate's Nyquist frequency; 800 rad/s clears it at 500 Hz
+    /// (docs/control.md, "The wheels' anti-phase mode").
+    pub fn for_rate(rate_hz: f64) -> Self {
+        let scaled = Self::BANDWIDTH_AT_1_KHZ * (1000.0 / rate_hz).max(1.0);
+        Self {
+            bandwidth: scaled.min(2.0 * rate_hz),
+        }
+    }
+
+    /// The highest bandwidth allowed at `rate_hz`: `π·rate` (ωT < π, the
+    /// sampling rate's Nyquist frequency in rad/s).
+    pub fn nyquist_limit(rate_hz: f64) -> f64 {
+        std::f64::consts::PI * rate_hz
+    }
+
     /// Checks the bandwidth is positive and finite.
     pub fn validate(&self) -> Result<(), GainError> {
         if self.bandwidth.is_finite() && self.bandwidth > 0.0 {
@@ -147,6 +172,24 @@ mod tests {
         let v = m.unwrap().velocity[0];
         assert!((v - (0.6 * t + 0.1)).abs() < 1e-9, "v = {v}");
         assert!((est.acceleration()[0] - 0.6).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_default_bandwidth_follows_the_control_rate() {
+        assert_eq!(
+            EstimatorConfig::for_rate(1000.0),
+            EstimatorConfig::default()
+        );
+        assert_eq!(EstimatorConfig::for_rate(2000.0).bandwidth, 400.0);
+        assert_eq!(EstimatorConfig::for_rate(500.0).bandwidth, 800.0);
+        assert_eq!(EstimatorConfig::for_rate(100.0).bandwidth, 200.0);
+        for rate in [100.0, 250.0, 333.0, 500.0, 999.0, 5000.0] {
+            let w = EstimatorConfig::for_rate(rate).bandwidth;
+            assert!(
+                w > 0.0 && w < EstimatorConfig::nyquist_limit(rate),
+                "{rate} Hz: {w}"
+            );
+        }
     }
 
     #[test]

@@ -30,7 +30,13 @@ pub struct PaperController {
 impl PaperController {
     /// The selected controller with its configured gains and options on the
     /// nominal model of `hcm`; the travel axes take the first slider's gains.
-    pub fn new(settings: &ControllerSettings, hcm: &HcmConfig) -> Result<Self, GainError> {
+    /// `estimator` is the daemon's (`Config::estimator`).
+    pub fn new(
+        settings: &ControllerSettings,
+        hcm: &HcmConfig,
+        estimator: EstimatorConfig,
+    ) -> Result<Self, GainError> {
+        estimator.validate()?;
         let controllers = AxisControllers::from_settings(
             settings,
             HcmDynamics::from_config(hcm),
@@ -53,7 +59,7 @@ impl PaperController {
         ];
         Ok(Self {
             controllers,
-            estimator: StateEstimator::new(EstimatorConfig::default()),
+            estimator: StateEstimator::new(estimator),
             amplifier_gain: hcm.drive.amplifier_gain,
             amps_per_count: full.map(|a| a / 32767.0),
             estimates: (settings.kind == Law::AbsmcNdo).then(Estimates::default),
@@ -63,10 +69,10 @@ impl PaperController {
 
 impl PaperController {
     /// Builds the controller again for `controller.set` / `gains.set`, on
-    /// the same mechanism.
-    pub fn factory(hcm: HcmConfig) -> ControllerFactory {
+    /// the same mechanism with the same estimator.
+    pub fn factory(hcm: HcmConfig, estimator: EstimatorConfig) -> ControllerFactory {
         Box::new(move |settings| {
-            PaperController::new(settings, &hcm)
+            PaperController::new(settings, &hcm, estimator)
                 .map(|c| Box::new(c) as Box<dyn LoopController>)
                 .map_err(|e| e.to_string())
         })

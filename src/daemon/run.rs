@@ -81,9 +81,9 @@ fn start_and_serve(args: RunArgs) -> Result<(), RunError> {
             .map_err(|e| RunError::Model(format!("trajectory {name}: {e}")))?;
         trajectories.push(Box::new(ModelTrajectory(t)));
     }
-    let controller = PaperController::new(&config.controller, &hcm)
+    let controller = PaperController::new(&config.controller, &hcm, config.estimator())
         .map_err(|e| RunError::Controller(e.to_string()))?;
-    let factory = PaperController::factory(hcm);
+    let factory = PaperController::factory(hcm, config.estimator());
     let gateway = Gateway::start(&config, Box::new(controller), trajectories, factory)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
