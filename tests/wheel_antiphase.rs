@@ -1,11 +1,22 @@
 //! The turnover wheels' anti-phase mode (φ1 − φ2, stiffly coupled by the tie
-//! rod's torsion, ≈ 80 Hz) under the 6-DOF ABSMC+NDO law, offline and
-//! deterministic (docs/faults.md finding 6, docs/control.md "The wheels'
-//! anti-phase mode"): the machine holds the dip's start from rest with a
-//! small twist between the wheels, at 500 Hz, and at 1 kHz with missed
-//! exchanges (the output held for 2–3 periods, then a late sample). The twist
-//! must die out and the voltages must stay far from full scale.
+//! rod's torsion) under the 6-DOF ABSMC+NDO law, deterministic (docs/faults.md
+//! finding 6, docs/control.md "The wheels' anti-phase mode"): the machine
+//! holds the dip's start with a small twist between the wheels, offline at
+//! 500 Hz and 1 kHz (also with missed exchanges: the output held for 2–3
+//! periods, then a late sample), and over the wire at 500 Hz (the whole
+//! gateway against sim-umac in lockstep, the shipped configuration's
+//! defaults). The twist must die out and the voltages must stay far from
+//! full scale. Below ≈ 550 Hz the law's loop gain at the Nyquist frequency on
+//! this mode is close to 1; a low estimator bandwidth pushes it over, into a
+//! period-2 limit cycle; the default bandwidth for the rate keeps it below.
 
+#[path = "support/dip_run.rs"]
+mod dip_run;
+
+use std::time::Duration;
+
+use hcm_gateway::commands::demo::{take_records, DemoSession, SessionOptions};
+use hcm_gateway::config::Timing;
 use hcm_gateway::control::{AxisControllers, ControllerSettings, EstimatorConfig, StateEstimator};
 use hcm_model::{HcmConfig, Plant, PlantOptions, Sensors, Trajectory, Vector, AXES};
 
@@ -135,25 +146,214 @@ fn assert_damped(run: &Run, twist: f64, what: &str) {
     );
 }
 
-/// At 500 Hz the estimator's default 400 rad/s (ωT = 0.8) lags the 80 Hz
-/// torsion mode too much: the twist then settles into a ≈ 1.2 mrad limit
-/// cycle at ≈ 40 V (before the fix it grew to a 2–4 mrad one at the 48 V
-/// limit, with any bandwidth from 200 to 1200 rad/s). With 800 rad/s it dies
-/// out; before the fix it did not (3.4 mrad, 48 V).
+/// At 500 Hz the default for the rate (800 rad/s) holds the wheels: the
+/// twist dies out. With the old 400 rad/s it settled into a ≈ 1.2 mrad
+/// period-2 limit cycle at ≈ 41 V.
 #[test]
-fn the_wheels_twist_dies_out_at_500_hz_with_an_800_rad_s_estimator() {
+fn the_wheels_twist_dies_out_at_500_hz_with_the_default_estimator() {
     let twist = 2e-3;
     assert_damped(
         &hold_with_twist_using(
             &ControllerSettings::default(),
-            EstimatorConfig { bandwidth: 800.0 },
+            EstimatorConfig::for_rate(500.0),
             500.0,
             twist,
             None,
             1.0,
         ),
         twist,
-        "500 Hz, estimator 800 rad/s",
+        "500 Hz, the default estimator for the rate",
+    );
+}
+
+/// The law's loop gain at the Nyquist frequency on the anti-phase mode,
+/// broken at the wheels' voltages: the machine is held at the dip's start
+/// (closed loop with a 1000 rad/s estimator), then a small anti-phase voltage
+/// alternating every period, `±inj·(−1)^k`, is added to the held voltage and
+/// a second controller with the estimator under test is fed the same
+/// samples (and told the same applied voltage). Its output's alternating
+/// anti-phase part over the injected one: a positive gain ≥ 1 means a
+/// period-2 oscillation regenerates itself.
+fn nyquist_gain(rate_hz: f64, estimator: EstimatorConfig) -> f64 {
+    let mut config = HcmConfig::shipped();
+    config.plant.control_rate_hz = rate_hz;
+    let period = 1.0 / rate_hz;
+    let mut plant = Plant::new(&config, PlantOptions::from_config(&config));
+    let sensors = Sensors::from_config(&config);
+    let build = |plant: &Plant| {
+        AxisControllers::from_settings(
+            &ControllerSettings::default(),
+            plant.nominal_hcm().clone(),
+            [
+                plant.nominal_travel(0).clone(),
+                plant.nominal_travel(1).clone(),
+            ],
+            config.drive.voltage_limit,
+        )
+        .expect("shipped gains")
+    };
+    let (mut holding, mut probed) = (build(&plant), build(&plant));
+    let mut holding_estimator = StateEstimator::<AXES>::new(EstimatorConfig { bandwidth: 1000.0 });
+    let mut probed_estimator = StateEstimator::<AXES>::new(estimator);
+    let mut desired = Trajectory::shipped_for(&config).eval(0.0);
+    desired.qd = Vector::zeros();
+    desired.qdd = Vector::zeros();
+    desired.qddd = Vector::zeros();
+    plant.set_state(plant.rest_state(&desired.q));
+
+    let (settle, probe, inj) = ((0.5 / period).round() as usize, 40, 0.3);
+    let (mut hold, mut correlation) = ([0.0; AXES], 0.0);
+    for k in 0..settle + probe {
+        let truth = *plant.state();
+        let q: [f64; AXES] = truth.q.into();
+        let i: [f64; AXES] = truth.i.into();
+        let q = Vector::<AXES>::from(sensors.positions_from_counts(&sensors.encoder_counts(&q)));
+        let i = Vector::<AXES>::from(sensors.currents_from_adc(&sensors.adc_counts(&i)));
+        let (u_holding, _, _) =
+            holding.step(&holding_estimator.update(&q, &i, period), &desired, period);
+        let (u_probed, _, _) =
+            probed.step(&probed_estimator.update(&q, &i, period), &desired, period);
+        let mut applied = hold;
+        if k < settle {
+            hold = u_holding.into();
+            applied = hold;
+        } else {
+            let alternating = if k % 2 == 0 { inj } else { -inj };
+            applied[PHI1] += alternating;
+            applied[PHI2] -= alternating;
+            // The first half of the probe lets the response settle.
+            if k >= settle + probe / 2 {
+                correlation += alternating * (u_probed[PHI1] - u_probed[PHI2]) / 2.0;
+            }
+        }
+        holding.applied(&applied);
+        probed.applied(&applied);
+        plant.advance(&applied, k as f64 * period, period);
+    }
+    correlation / ((probe / 2) as f64 * inj * inj)
+}
+
+/// The cause, measured: at 500 Hz the loop gain at the Nyquist frequency is
+/// ≈ 1.03 with the old 400 rad/s (the limit cycle) and falls as the
+/// bandwidth rises (≈ 0.92 at the default 800 rad/s); at 1 kHz it is ≈ 0.46
+/// whatever the bandwidth.
+#[test]
+fn the_nyquist_loop_gain_on_the_wheels_stays_below_one_with_the_default_estimator() {
+    let at_500 = nyquist_gain(500.0, EstimatorConfig::for_rate(500.0));
+    let old_500 = nyquist_gain(500.0, EstimatorConfig { bandwidth: 400.0 });
+    let at_1k = nyquist_gain(1000.0, EstimatorConfig::for_rate(1000.0));
+    eprintln!(
+        "Nyquist loop gain on φ1 − φ2: 500 Hz default {at_500:.3}, 500 Hz 400 rad/s {old_500:.3}, 1 kHz default {at_1k:.3}"
+    );
+    assert!(at_500 < 0.95, "500 Hz, default estimator: gain {at_500:.3}");
+    assert!(
+        old_500 > at_500 + 0.05 && old_500 > 0.99,
+        "500 Hz, 400 rad/s: gain {old_500:.3} (default {at_500:.3})"
+    );
+    assert!(at_1k < 0.6, "1 kHz: gain {at_1k:.3}");
+}
+
+/// Largest measured |φ1 − φ2| (rad) and largest wheel |DAC| (V) per 50 ms of
+/// the whole gateway at 500 Hz against sim-umac in lockstep (the shipped
+/// configuration and sim-umac's shipped servo rate): sim-umac powers on
+/// with the wheels twisted by `twist` about the dip's start (a wound-up rod,
+/// held by the brakes), then `enable`, 0.8 s of holding the dip's start and
+/// 0.2 s of the dip. Also the true twist at the end.
+fn over_the_wire_at_500_hz(twist: f64, estimator_bandwidth: Option<f64>) -> (Vec<(f64, f64)>, f64) {
+    let mut offset = [0.0; AXES];
+    offset[PHI1] = twist / 2.0;
+    offset[PHI2] = -twist / 2.0;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        let session = DemoSession::start(&SessionOptions {
+            rate_hz: Some(500),
+            timing: Timing::Lockstep,
+            record: true,
+            duration: Some(0.2),
+            lead_in: Some(0.8),
+            initial_offset: Some(offset),
+            estimator_bandwidth,
+            ..SessionOptions::default()
+        })
+        .expect("sim-umac and the gateway start");
+        session.wait_idle(Duration::from_secs(10)).await.unwrap();
+        session
+            .call("enable", hcm_gateway::operator::Call::Enable)
+            .await
+            .unwrap();
+        dip_run::run_dip(&session, Duration::from_secs(60)).await;
+        let records = take_records(&session).await.unwrap();
+        let truth = {
+            let machine = session.machine().expect("in-process sim-umac");
+            let machine = machine.lock().unwrap();
+            let q = machine.plant().state().q;
+            q[PHI1] - q[PHI2]
+        };
+        session.shutdown().await;
+        let powered: Vec<_> = records.iter().filter(|r| r.trajectory.is_some()).collect();
+        let windows = powered
+            .chunks(25)
+            .map(|w| {
+                w.iter().fold((0.0f64, 0.0f64), |(twist, volts), r| {
+                    (
+                        twist.max((r.position[PHI1] - r.position[PHI2]).abs()),
+                        volts.max(r.voltage[PHI1].abs()).max(r.voltage[PHI2].abs()),
+                    )
+                })
+            })
+            .collect();
+        (windows, truth)
+    })
+}
+
+/// Over the wire at 500 Hz with the shipped configuration's defaults (no
+/// `[estimator]` bandwidth: 800 rad/s at this rate) a 2 mrad twist dies out
+/// and the wheels' DACs come back to what holding and the dip need. With
+/// `estimator.bandwidth = 400` (the old default) the same run holds a
+/// ≈ 3.7 mrad period-2 limit cycle at ≈ 7.9 V of DAC (≈ 38 V at the motor):
+/// the run excites the mode, and the configured bandwidth is the one the
+/// daemon's estimator runs.
+#[test]
+fn over_the_wire_at_500_hz_the_wheels_twist_dies_out_with_the_shipped_defaults() {
+    let twist = 2e-3;
+    let show = |windows: &[(f64, f64)]| {
+        windows
+            .iter()
+            .map(|(t, v)| format!("{:.2}/{:.1}", t * 1e3, v))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let (shipped, truth) = over_the_wire_at_500_hz(twist, None);
+    eprintln!("shipped defaults, |φ1 − φ2| mrad / wheel DAC V per 50 ms: {}; true twist at the end {:.2e} rad", show(&shipped), truth);
+    let (old, old_truth) = over_the_wire_at_500_hz(twist, Some(400.0));
+    eprintln!(
+        "estimator 400 rad/s: {}; true twist at the end {:.2e} rad",
+        show(&old),
+        old_truth
+    );
+
+    // From 150 ms on: below a tenth of the initial twist and below 1.5 V.
+    let late = |w: &[(f64, f64)]| {
+        w[3..]
+            .iter()
+            .fold((0.0f64, 0.0f64), |a, b| (a.0.max(b.0), a.1.max(b.1)))
+    };
+    let (late_twist, late_volts) = late(&shipped);
+    assert!(
+        late_twist < 0.1 * twist && truth.abs() < 0.1 * twist,
+        "the twist did not die out: {late_twist:.2e} rad after 150 ms, {truth:.2e} at the end"
+    );
+    assert!(
+        late_volts < 1.5,
+        "the wheels' DAC at {late_volts:.2} V after 150 ms"
+    );
+    let (old_twist, old_volts) = late(&old);
+    assert!(
+        old_twist > 0.5 * twist && old_volts > 5.0,
+        "400 rad/s no longer limit-cycles ({old_twist:.2e} rad, {old_volts:.2} V): the test no longer excites the mode"
     );
 }
 
