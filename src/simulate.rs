@@ -71,10 +71,8 @@ pub struct RunOptions {
     pub duration: Option<f64>,
     /// Keep a record of every cycle (for `--out`).
     pub record: bool,
-    /// The state estimator's options; `None`: the default for the
-    /// machine's control rate (`EstimatorConfig::for_rate`, as the daemon
-    /// without an `[estimator]` bandwidth).
-    pub estimator: Option<EstimatorConfig>,
+    /// The state estimator's options.
+    pub estimator: EstimatorConfig,
     /// The voltage law's resistive term.
     pub resistive_term: ResistiveTerm,
     /// Initial switching gain `δ̂(0)` of the sliding laws (A/s; the paper
@@ -96,7 +94,7 @@ impl RunOptions {
             law,
             duration: None,
             record: false,
-            estimator: None,
+            estimator: EstimatorConfig::default(),
             resistive_term: ResistiveTerm::default(),
             delta_initial: 0.0,
             switching: Switching::Sign,
@@ -253,10 +251,7 @@ pub fn run(
     trajectory: &Trajectory,
     options: &RunOptions,
 ) -> Result<RunResult, SimulateError> {
-    let estimator_config = options
-        .estimator
-        .unwrap_or_else(|| EstimatorConfig::for_rate(config.plant.control_rate_hz));
-    estimator_config.validate()?;
+    options.estimator.validate()?;
     let switch_on = options.case.disturbance_on_at();
     // The paper's lumped disturbances include the model error (w1, w2 in
     // eq. 4), and case 1 has "no disturbances" before the switch-on: the
@@ -276,7 +271,7 @@ pub fn run(
         ],
         config.drive.voltage_limit,
     )?;
-    let mut estimator = StateEstimator::<AXES>::new(estimator_config);
+    let mut estimator = StateEstimator::<AXES>::new(options.estimator);
 
     let period = 1.0 / config.plant.control_rate_hz;
     let duration = options.duration.unwrap_or_else(|| trajectory.duration());

@@ -506,11 +506,11 @@ fn travel_beyond_the_limit_switches_is_refused() {
     Config::parse(&inside, Path::new("t.toml")).unwrap();
 }
 
-/// `[estimator] bandwidth`: absent, the default for `rt.rate_hz`; given, it
-/// must be positive, finite and below the Nyquist rate π·rate, and errors
+/// `[estimator] bandwidth`: absent, the default 400 rad/s; given, it must be
+/// positive, finite and below the Nyquist rate π·`rt.rate_hz`, and errors
 /// name the file, the key and the rule.
 #[test]
-fn estimator_bandwidth_defaults_to_the_rate_and_is_validated() {
+fn estimator_bandwidth_is_configured_and_validated_against_the_rate() {
     use hcm_gateway::control::EstimatorConfig;
     let shipped = Config::load(&shipped()).unwrap();
     assert_eq!(shipped.estimator.bandwidth, None);
@@ -519,7 +519,7 @@ fn estimator_bandwidth_defaults_to_the_rate_and_is_validated() {
     let at_500 = text.replace("rate_hz = 1000 ", "rate_hz = 500 ");
     assert_ne!(at_500, text);
     let c = Config::parse(&at_500, Path::new("t.toml")).unwrap();
-    assert_eq!(c.estimator(), EstimatorConfig { bandwidth: 800.0 });
+    assert_eq!(c.estimator(), EstimatorConfig::default());
     let with = |text: &str, bandwidth: &str| {
         text.replace("# bandwidth = 400.0 ", &format!("bandwidth = {bandwidth} "))
     };
@@ -532,7 +532,7 @@ fn estimator_bandwidth_defaults_to_the_rate_and_is_validated() {
         assert!(
             e.starts_with("test.toml: 1 invalid setting(s)")
                 && e.contains("key `estimator.bandwidth`: must be a finite number of rad/s > 0 and below the Nyquist rate π·rt.rate_hz = 3141.6 rad/s (rt.rate_hz = 1000)")
-                && e.contains("leave it out for the default at this rate (400 rad/s)"),
+                && e.contains("leave it out for the default (400 rad/s)"),
             "{bad}: {e}"
         );
     }
@@ -540,9 +540,7 @@ fn estimator_bandwidth_defaults_to_the_rate_and_is_validated() {
     assert!(Config::parse(&with(&text, "3141.5"), Path::new("t.toml")).is_ok());
     let e = error_of(&with(&at_500, "1600.0"));
     assert!(
-        e.contains("key `estimator.bandwidth`")
-            && e.contains("= 1570.8 rad/s (rt.rate_hz = 500)")
-            && e.contains("(800 rad/s)"),
+        e.contains("key `estimator.bandwidth`") && e.contains("= 1570.8 rad/s (rt.rate_hz = 500)"),
         "{e}"
     );
     let e = error_of(&text.replace("[estimator]", "[estimator]\nbandwith = 400.0"));

@@ -3,12 +3,12 @@
 //! finding 6, docs/control.md "The wheels' anti-phase mode"): the machine
 //! holds the dip's start with a small twist between the wheels, offline at
 //! 500 Hz and 1 kHz (also with missed exchanges: the output held for 2–3
-//! periods, then a late sample), and over the wire at 500 Hz (the whole
-//! gateway against sim-umac in lockstep, the shipped configuration's
-//! defaults). The twist must die out and the voltages must stay far from
-//! full scale. Below ≈ 550 Hz the law's loop gain at the Nyquist frequency on
-//! this mode is close to 1; a low estimator bandwidth pushes it over, into a
-//! period-2 limit cycle; the default bandwidth for the rate keeps it below.
+//! periods, then a late sample; and with the ASCII exchange's one-period
+//! output delay), and over the wire at 500 Hz (the whole gateway against
+//! sim-umac in lockstep). The twist must die out and the voltages must stay
+//! far from full scale. At 500 Hz the law's loop gain at the Nyquist
+//! frequency on this mode is close to 1: the default 400 rad/s estimator
+//! pushes it over (a period-2 limit cycle), 800 rad/s keeps it below.
 
 #[path = "support/dip_run.rs"]
 mod dip_run;
@@ -41,6 +41,7 @@ fn hold_with_twist(rate_hz: f64, twist: f64, miss_every: Option<usize>, seconds:
         twist,
         miss_every,
         seconds,
+        false,
     )
 }
 
@@ -51,6 +52,7 @@ fn hold_with_twist_using(
     twist: f64,
     miss_every: Option<usize>,
     seconds: f64,
+    output_delay: bool,
 ) -> Run {
     let mut config = HcmConfig::shipped();
     config.plant.control_rate_hz = rate_hz;
@@ -84,7 +86,7 @@ fn hold_with_twist_using(
     let (mut envelope, mut peak_voltage) = (Vec::new(), 0.0f64);
     let mut worst_in_window = 0.0f64;
     let (mut k, mut since_sample) = (0usize, 1usize);
-    let mut held = [0.0; AXES];
+    let (mut held, mut pending) = ([0.0; AXES], [0.0; AXES]);
     while k < cycles {
         let t = k as f64 * period;
         let truth = *plant.state();
@@ -102,8 +104,12 @@ fn hold_with_twist_using(
                 since_sample as f64 * period,
             );
             let (u, _, _) = controllers.step(&measured, &desired, since_sample as f64 * period);
-            held = sensors.voltages_from_dac(&sensors.dac_counts(&u));
-            controllers.applied(&held);
+            let computed = sensors.voltages_from_dac(&sensors.dac_counts(&u));
+            // The ASCII exchange writes the outputs with the next reading:
+            // applied a period later than the controller is told.
+            held = if output_delay { pending } else { computed };
+            pending = computed;
+            controllers.applied(&computed);
             peak_voltage = peak_voltage.max(held[PHI1].abs()).max(held[PHI2].abs());
             since_sample = 1;
         } else {
@@ -146,23 +152,47 @@ fn assert_damped(run: &Run, twist: f64, what: &str) {
     );
 }
 
-/// At 500 Hz the default for the rate (800 rad/s) holds the wheels: the
-/// twist dies out. With the old 400 rad/s it settled into a ≈ 1.2 mrad
-/// period-2 limit cycle at ≈ 41 V.
+/// At 500 Hz the default 400 rad/s estimator (ωT = 0.8) lets the twist
+/// settle into a ≈ 1.2 mrad period-2 limit cycle at ≈ 41 V (before the
+/// spring fix a 2–4 mrad one at the 48 V limit, with any bandwidth from 200
+/// to 1200 rad/s). With 800 rad/s it dies out.
 #[test]
-fn the_wheels_twist_dies_out_at_500_hz_with_the_default_estimator() {
+fn the_wheels_twist_dies_out_at_500_hz_with_an_800_rad_s_estimator() {
     let twist = 2e-3;
     assert_damped(
         &hold_with_twist_using(
             &ControllerSettings::default(),
-            EstimatorConfig::for_rate(500.0),
+            EstimatorConfig { bandwidth: 800.0 },
             500.0,
             twist,
             None,
             1.0,
+            false,
         ),
         twist,
-        "500 Hz, the default estimator for the rate",
+        "500 Hz, estimator 800 rad/s",
+    );
+}
+
+/// The shipped rate with the ASCII exchange's one-period output delay (what
+/// `realtime` timing adds to lockstep): still damped. (At 500 Hz the same
+/// delay makes the twist grow to tens of mrad at the 48 V limit with 400,
+/// 550 or 800 rad/s: docs/control.md.)
+#[test]
+fn the_wheels_twist_dies_out_at_1_khz_with_the_ascii_output_delay() {
+    let twist = 2e-3;
+    assert_damped(
+        &hold_with_twist_using(
+            &ControllerSettings::default(),
+            EstimatorConfig::default(),
+            1000.0,
+            twist,
+            None,
+            1.0,
+            true,
+        ),
+        twist,
+        "1 kHz, outputs one period late",
     );
 }
 
@@ -215,7 +245,7 @@ fn nyquist_gain(rate_hz: f64, estimator: EstimatorConfig) -> f64 {
             probed.step(&probed_estimator.update(&q, &i, period), &desired, period);
         let mut applied = hold;
         if k < settle {
-            hold = u_holding.into();
+            hold = u_holding;
             applied = hold;
         } else {
             let alternating = if k % 2 == 0 { inj } else { -inj };
@@ -234,28 +264,29 @@ fn nyquist_gain(rate_hz: f64, estimator: EstimatorConfig) -> f64 {
 }
 
 /// The cause, measured: at 500 Hz the loop gain at the Nyquist frequency is
-/// ≈ 1.03 with the old 400 rad/s (the limit cycle) and falls as the
-/// bandwidth rises (≈ 0.92 at the default 800 rad/s); at 1 kHz it is ≈ 0.46
-/// whatever the bandwidth.
+/// ≈ 1.03 with the default 400 rad/s (the limit cycle) and falls as the
+/// bandwidth rises (≈ 0.92 at 800 rad/s); at 1 kHz it is ≈ 0.46 whatever
+/// the bandwidth.
 #[test]
-fn the_nyquist_loop_gain_on_the_wheels_stays_below_one_with_the_default_estimator() {
-    let at_500 = nyquist_gain(500.0, EstimatorConfig::for_rate(500.0));
-    let old_500 = nyquist_gain(500.0, EstimatorConfig { bandwidth: 400.0 });
-    let at_1k = nyquist_gain(1000.0, EstimatorConfig::for_rate(1000.0));
+fn the_nyquist_loop_gain_on_the_wheels_crosses_one_at_500_hz_with_the_default_estimator() {
+    let fast_500 = nyquist_gain(500.0, EstimatorConfig { bandwidth: 800.0 });
+    let default_500 = nyquist_gain(500.0, EstimatorConfig::default());
+    let at_1k = nyquist_gain(1000.0, EstimatorConfig::default());
     eprintln!(
-        "Nyquist loop gain on φ1 − φ2: 500 Hz default {at_500:.3}, 500 Hz 400 rad/s {old_500:.3}, 1 kHz default {at_1k:.3}"
+        "Nyquist loop gain on φ1 − φ2: 500 Hz 800 rad/s {fast_500:.3}, 500 Hz default 400 rad/s {default_500:.3}, 1 kHz default {at_1k:.3}"
     );
-    assert!(at_500 < 0.95, "500 Hz, default estimator: gain {at_500:.3}");
+    assert!(fast_500 < 0.95, "500 Hz, 800 rad/s: gain {fast_500:.3}");
     assert!(
-        old_500 > at_500 + 0.05 && old_500 > 0.99,
-        "500 Hz, 400 rad/s: gain {old_500:.3} (default {at_500:.3})"
+        default_500 > fast_500 + 0.05 && default_500 > 0.99,
+        "500 Hz, 400 rad/s: gain {default_500:.3} (800 rad/s {fast_500:.3})"
     );
     assert!(at_1k < 0.6, "1 kHz: gain {at_1k:.3}");
 }
 
 /// Largest measured |φ1 − φ2| (rad) and largest wheel |DAC| (V) per 50 ms of
 /// the whole gateway at 500 Hz against sim-umac in lockstep (the shipped
-/// configuration and sim-umac's shipped servo rate): sim-umac powers on
+/// configuration, `estimator.bandwidth` if given, and sim-umac's shipped
+/// servo rate): sim-umac powers on
 /// with the wheels twisted by `twist` about the dip's start (a wound-up rod,
 /// held by the brakes), then `enable`, 0.8 s of holding the dip's start and
 /// 0.2 s of the dip. Also the true twist at the end.
@@ -309,15 +340,14 @@ fn over_the_wire_at_500_hz(twist: f64, estimator_bandwidth: Option<f64>) -> (Vec
     })
 }
 
-/// Over the wire at 500 Hz with the shipped configuration's defaults (no
-/// `[estimator]` bandwidth: 800 rad/s at this rate) a 2 mrad twist dies out
-/// and the wheels' DACs come back to what holding and the dip need. With
-/// `estimator.bandwidth = 400` (the old default) the same run holds a
-/// ≈ 3.7 mrad period-2 limit cycle at ≈ 7.9 V of DAC (≈ 38 V at the motor):
-/// the run excites the mode, and the configured bandwidth is the one the
-/// daemon's estimator runs.
+/// Over the wire at 500 Hz (lockstep) with `estimator.bandwidth = 800` a
+/// 2 mrad twist dies out and the wheels' DACs come back to what holding and
+/// the dip need. With the shipped configuration's default (400 rad/s) the
+/// same run holds a ≈ 3.7 mrad period-2 limit cycle at ≈ 7.9 V of DAC
+/// (≈ 38 V at the motor): the run excites the mode, and the configured
+/// bandwidth is the one the daemon's estimator runs.
 #[test]
-fn over_the_wire_at_500_hz_the_wheels_twist_dies_out_with_the_shipped_defaults() {
+fn over_the_wire_at_500_hz_the_wheels_twist_dies_out_with_an_800_rad_s_estimator() {
     let twist = 2e-3;
     let show = |windows: &[(f64, f64)]| {
         windows
@@ -326,11 +356,11 @@ fn over_the_wire_at_500_hz_the_wheels_twist_dies_out_with_the_shipped_defaults()
             .collect::<Vec<_>>()
             .join(" ")
     };
-    let (shipped, truth) = over_the_wire_at_500_hz(twist, None);
-    eprintln!("shipped defaults, |φ1 − φ2| mrad / wheel DAC V per 50 ms: {}; true twist at the end {:.2e} rad", show(&shipped), truth);
-    let (old, old_truth) = over_the_wire_at_500_hz(twist, Some(400.0));
+    let (shipped, truth) = over_the_wire_at_500_hz(twist, Some(800.0));
+    eprintln!("estimator 800 rad/s, |φ1 − φ2| mrad / wheel DAC V per 50 ms: {}; true twist at the end {:.2e} rad", show(&shipped), truth);
+    let (old, old_truth) = over_the_wire_at_500_hz(twist, None);
     eprintln!(
-        "estimator 400 rad/s: {}; true twist at the end {:.2e} rad",
+        "shipped default (400 rad/s): {}; true twist at the end {:.2e} rad",
         show(&old),
         old_truth
     );
@@ -353,7 +383,7 @@ fn over_the_wire_at_500_hz_the_wheels_twist_dies_out_with_the_shipped_defaults()
     let (old_twist, old_volts) = late(&old);
     assert!(
         old_twist > 0.5 * twist && old_volts > 5.0,
-        "400 rad/s no longer limit-cycles ({old_twist:.2e} rad, {old_volts:.2} V): the test no longer excites the mode"
+        "the default 400 rad/s no longer limit-cycles ({old_twist:.2e} rad, {old_volts:.2} V): update docs/control.md; this run may no longer excite the mode"
     );
 }
 

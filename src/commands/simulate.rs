@@ -64,9 +64,8 @@ pub struct SimulateArgs {
     /// Simulated time in seconds (default: the trajectory's duration).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
-    /// Velocity estimator bandwidth (rad/s; default: the default for the
-    /// control rate, 400 rad/s at 1 kHz and faster, as the daemon's
-    /// `[estimator]`).
+    /// Velocity estimator bandwidth (rad/s; default: the daemon's default,
+    /// 400 rad/s).
     #[arg(long, value_name = "RAD_PER_S")]
     pub estimator_bandwidth: Option<f64>,
     /// The voltage law's resistive term: `damped` R(i − s) keeps the motor's
@@ -144,11 +143,11 @@ pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
         let options = RunOptions {
             duration: args.duration,
             record: args.out.is_some(),
-            estimator: match &gateway {
-                Some(g) => g.estimator.bandwidth,
-                None => args.estimator_bandwidth,
-            }
-            .map(|bandwidth| EstimatorConfig { bandwidth }),
+            estimator: match (&gateway, args.estimator_bandwidth) {
+                (Some(g), _) => g.estimator(),
+                (None, Some(bandwidth)) => EstimatorConfig { bandwidth },
+                (None, None) => EstimatorConfig::default(),
+            },
             resistive_term: match args.resistive_term {
                 ResistiveArg::Damped => ResistiveTerm::Damped,
                 ResistiveArg::Paper => ResistiveTerm::Paper,

@@ -89,8 +89,7 @@ pub struct Config {
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorSection {
     /// Tracking-filter bandwidth ω (rad/s), below π·`rt.rate_hz`; absent:
-    /// the default for the control rate ([`EstimatorConfig::for_rate`]:
-    /// 400 rad/s at 1 kHz and faster, 800 rad/s at 500 Hz).
+    /// [`EstimatorConfig::DEFAULT_BANDWIDTH`] (400 rad/s).
     pub bandwidth: Option<f64>,
 }
 
@@ -458,12 +457,13 @@ impl Config {
     }
 
     /// The estimator the daemon runs: `[estimator]`'s bandwidth, or the
-    /// default for `rt.rate_hz`.
+    /// default.
     pub fn estimator(&self) -> EstimatorConfig {
-        match self.estimator.bandwidth {
-            Some(bandwidth) => EstimatorConfig { bandwidth },
-            None => EstimatorConfig::for_rate(f64::from(self.rt.rate_hz)),
-        }
+        self.estimator
+            .bandwidth
+            .map_or_else(EstimatorConfig::default, |bandwidth| EstimatorConfig {
+                bandwidth,
+            })
     }
 
     /// The mechanism: the `model.mechanism` file as loaded, or the shipped one.

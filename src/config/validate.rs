@@ -455,8 +455,8 @@ fn estimator(c: &Config, v: &mut Violations) {
         v.push(
             "estimator.bandwidth",
             format!(
-                "must be a finite number of rad/s > 0 and below the Nyquist rate π·rt.rate_hz = {limit:.1} rad/s (rt.rate_hz = {rate}), got {bandwidth}; leave it out for the default at this rate ({} rad/s)",
-                EstimatorConfig::for_rate(rate).bandwidth
+                "must be a finite number of rad/s > 0 and below the Nyquist rate π·rt.rate_hz = {limit:.1} rad/s (rt.rate_hz = {rate}), got {bandwidth}; leave it out for the default ({} rad/s)",
+                EstimatorConfig::DEFAULT_BANDWIDTH
             ),
         );
     }

@@ -30,30 +30,20 @@ pub struct EstimatorConfig {
 }
 
 impl Default for EstimatorConfig {
-    /// The bandwidth for the shipped 1 kHz (and any faster) control rate.
     fn default() -> Self {
         Self {
-            bandwidth: Self::BANDWIDTH_AT_1_KHZ,
+            bandwidth: Self::DEFAULT_BANDWIDTH,
         }
     }
 }
 
 impl EstimatorConfig {
-    /// The default bandwidth at 1 kHz and faster (rad/s).
-    pub const BANDWIDTH_AT_1_KHZ: f64 = 400.0;
-
-    /// The default for a control rate of `rate_hz`: 400 rad/s at 1 kHz and
-    /// faster; below 1 kHz it rises as 1/rate (800 rad/s at 500 Hz), at
-    /// most `2·rate` (ωT ≤ 2). Below ≈ 550 Hz a low bandwidth lets the law
-    /// hold the wheels' anti-phase mode in a period-2 limit cycle at the
-    /// sampling rate's Nyquist frequency; 800 rad/s clears it at 500 Hz
-    /// (docs/control.md, "The wheels' anti-phase mode").
-    pub fn for_rate(rate_hz: f64) -> Self {
-        let scaled = Self::BANDWIDTH_AT_1_KHZ * (1000.0 / rate_hz).max(1.0);
-        Self {
-            bandwidth: scaled.min(2.0 * rate_hz),
-        }
-    }
+    /// The default bandwidth (rad/s). At 1 kHz 300–1000 rad/s hold the
+    /// wheels; at 500 Hz without output delay (lockstep) it takes ≥ 550, but
+    /// with the one-period output delay of the ASCII cyclic exchange 800
+    /// made the fault suite's sliders lose track (docs/control.md, "What
+    /// was left at 500 Hz"), so the default stays.
+    pub const DEFAULT_BANDWIDTH: f64 = 400.0;
 
     /// The highest bandwidth allowed at `rate_hz`: `π·rate` (ωT < π, the
     /// sampling rate's Nyquist frequency in rad/s).
@@ -175,21 +165,9 @@ mod tests {
     }
 
     #[test]
-    fn the_default_bandwidth_follows_the_control_rate() {
-        assert_eq!(
-            EstimatorConfig::for_rate(1000.0),
-            EstimatorConfig::default()
-        );
-        assert_eq!(EstimatorConfig::for_rate(2000.0).bandwidth, 400.0);
-        assert_eq!(EstimatorConfig::for_rate(500.0).bandwidth, 800.0);
-        assert_eq!(EstimatorConfig::for_rate(100.0).bandwidth, 200.0);
-        for rate in [100.0, 250.0, 333.0, 500.0, 999.0, 5000.0] {
-            let w = EstimatorConfig::for_rate(rate).bandwidth;
-            assert!(
-                w > 0.0 && w < EstimatorConfig::nyquist_limit(rate),
-                "{rate} Hz: {w}"
-            );
-        }
+    fn the_nyquist_limit_is_pi_times_the_rate() {
+        assert!((EstimatorConfig::nyquist_limit(1000.0) - 3141.592653589793).abs() < 1e-9);
+        assert!(EstimatorConfig::default().bandwidth < EstimatorConfig::nyquist_limit(200.0));
     }
 
     #[test]
