@@ -543,6 +543,18 @@ fn estimator_bandwidth_is_configured_and_validated_against_the_rate() {
         e.contains("key `estimator.bandwidth`") && e.contains("= 1570.8 rad/s (rt.rate_hz = 500)"),
         "{e}"
     );
+    // Absent, the default must fit the rate too: at 110 Hz π·rate = 345.6.
+    let at_110 = text
+        .replace("rate_hz = 1000 ", "rate_hz = 110 ")
+        .replace("telemetry_max_hz = 200.0", "telemetry_max_hz = 100.0");
+    let e = error_of(&at_110);
+    assert!(
+        e.contains("key `estimator.bandwidth`: absent, the default 400 rad/s is not below the Nyquist rate π·rt.rate_hz = 345.6 rad/s (rt.rate_hz = 110)"),
+        "{e}"
+    );
+    if let Err(e) = Config::parse(&with(&at_110, "200.0"), Path::new("t.toml")) {
+        panic!("110 Hz with 200 rad/s: {e}");
+    }
     let e = error_of(&text.replace("[estimator]", "[estimator]\nbandwith = 400.0"));
     assert!(e.starts_with("test.toml: key `estimator.bandwith`"), "{e}");
     assert!(e.contains("unknown field"), "{e}");

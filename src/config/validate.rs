@@ -443,22 +443,33 @@ fn operator(c: &Config, v: &mut Violations) {
     }
 }
 
-/// The estimator's bandwidth must be one the sampling can carry: ω below
-/// the Nyquist rate π·rate (ωT < π).
+/// The estimator's bandwidth, configured or the default, must be one the
+/// sampling can carry: ω below the Nyquist rate π·rate (ωT < π).
 fn estimator(c: &Config, v: &mut Violations) {
-    let Some(bandwidth) = c.estimator.bandwidth else {
-        return;
-    };
     let rate = f64::from(c.rt.rate_hz);
     let limit = EstimatorConfig::nyquist_limit(rate);
-    if !(bandwidth.is_finite() && bandwidth > 0.0 && bandwidth < limit) {
-        v.push(
-            "estimator.bandwidth",
-            format!(
-                "must be a finite number of rad/s > 0 and below the Nyquist rate π·rt.rate_hz = {limit:.1} rad/s (rt.rate_hz = {rate}), got {bandwidth}; leave it out for the default ({} rad/s)",
-                EstimatorConfig::DEFAULT_BANDWIDTH
-            ),
-        );
+    match c.estimator.bandwidth {
+        Some(bandwidth) if !(bandwidth.is_finite() && bandwidth > 0.0 && bandwidth < limit) => {
+            v.push(
+                "estimator.bandwidth",
+                format!(
+                    "must be a finite number of rad/s > 0 and below the Nyquist rate π·rt.rate_hz = {limit:.1} rad/s (rt.rate_hz = {rate}), got {bandwidth}; leave it out for the default ({} rad/s)",
+                    EstimatorConfig::DEFAULT_BANDWIDTH
+                ),
+            );
+        }
+        None if EstimatorConfig::DEFAULT_BANDWIDTH >= limit
+            && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&c.rt.rate_hz) =>
+        {
+            v.push(
+                "estimator.bandwidth",
+                format!(
+                    "absent, the default {} rad/s is not below the Nyquist rate π·rt.rate_hz = {limit:.1} rad/s (rt.rate_hz = {rate}); give a bandwidth below it",
+                    EstimatorConfig::DEFAULT_BANDWIDTH
+                ),
+            );
+        }
+        _ => {}
     }
 }
 
