@@ -49,7 +49,7 @@ const CLOSED: Scenario = Scenario {
 };
 
 const DELAYED: Scenario = Scenario {
-    name: "replies delayed 50 ms (deadline 1.5 ms)",
+    name: "replies delayed 50 ms (deadline 0.8 ms)",
     inject: "SIM FAULT DELAY 50",
     causes: &["link_missed_cycles"],
     axis: None,
@@ -203,17 +203,11 @@ fn amplifier_fault() {
 /// torsion) must brake with it, or the rod winds up during the others'
 /// controlled ramp (7–13 mrad) and snaps φ1 past its max speed at the next
 /// `enable` (an `encoder_jump` at once; this test failed so before the
-/// fix). Run at the shipped 1 kHz: at the suite's 500 Hz the wheels'
-/// anti-phase (torsion) mode goes unstable within ≈ 50 ms of about half
-/// the `enable`s after this stop, which the encoder-jump check then stops
-/// (docs/faults.md, finding 6).
+/// fix). At the suite's 1 kHz (at 500 Hz the wheels' period-2 limit
+/// cycle made about half the `enable`s after this stop end in an
+/// `encoder_jump`; docs/faults.md, finding 6).
 #[test]
 fn amplifier_fault_on_a_wheel() {
-    let shipped_rate = faults::DaemonSettings {
-        rate_hz: 1000,
-        exchange_deadline_us: 800,
-        ..faults::DaemonSettings::default()
-    };
     let scenario = Scenario {
         name: "amplifier fault on axis 6 (wheel phi2)",
         inject: "SIM FAULT AMP 6 ON",
@@ -225,7 +219,7 @@ fn amplifier_fault_on_a_wheel() {
         moved_within: None,
         twist_within: Some((5, 6, 0.0005)),
     };
-    run_with(&scenario, &shipped_rate);
+    run(&scenario);
 }
 
 /// SIGKILL leaves the host unable to stop anything: the UMAC-side heartbeat

@@ -64,11 +64,13 @@ async fn approach_once() {
     config.umac.reconnect_backoff_initial_ms = 10;
     config.rt.mlockall = false;
     // The simulator shares this 2-core machine (and its compile jobs) with
-    // the loop: 500 Hz, the reply may take 90 % of the period, and late
-    // replies in a row (up to 50 ms) are not the point of this test.
-    config.rt.rate_hz = 500;
-    config.umac.exchange_deadline_us = 1800;
-    config.umac.missed_cycle_limit = 25;
+    // the loop: the reply may take 90 % of the period, and late replies in
+    // a row (up to 50 ms) are not the point of this test. The shipped
+    // 1 kHz: at 500 Hz the law holds the wheels in a period-2 limit cycle
+    // (control.md, "What was left at 500 Hz").
+    config.rt.rate_hz = 1000;
+    config.umac.exchange_deadline_us = 900;
+    config.umac.missed_cycle_limit = 50;
     config.safety.overrun_streak_limit = 50;
     // sim-umac's realtime plant catches up in bursts when its thread is
     // starved (the whole workspace's tests run beside it), which reads as an

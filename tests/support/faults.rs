@@ -109,8 +109,12 @@ pub struct DaemonSettings {
 impl Default for DaemonSettings {
     fn default() -> Self {
         Self {
-            rate_hz: 500,
-            exchange_deadline_us: 1500,
+            // The shipped 1 kHz: at 500 Hz the paper's law holds the wheels
+            // in a period-2 (Nyquist) limit cycle of ±35-40 V (control.md,
+            // "What was left at 500 Hz"), which a hold-off of the loop then
+            // freezes into a run-away. The deadline: 80 % of the period.
+            rate_hz: 1000,
+            exchange_deadline_us: 800,
             missed_cycle_limit: 3,
             cyclic_mode: "ascii",
             mlockall: false,
