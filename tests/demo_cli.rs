@@ -10,17 +10,37 @@ use std::process::Command;
 
 use serde_json::Value;
 
+/// Runs the demo in `dir` (an empty directory: nothing on disk may be
+/// needed). A run that ends in a fault the daemon reports with a hold-off
+/// of its loop (this VM stalls for up to 57 ms, docs/performance.md) is
+/// repeated, at most twice, and said; any other failure is final.
+fn run_demo(dir: &std::path::Path) -> (std::process::Output, String) {
+    let mut attempt = 1;
+    loop {
+        let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+            .args(["demo", "--json", "--duration", "2", "--out"])
+            .arg(dir)
+            .current_dir(dir)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        let held_off = stderr.lines().find(|l| {
+            l.trim_start().starts_with("fault:") && l.contains("after the loop was held off")
+        });
+        match held_off {
+            Some(line) if !out.status.success() && attempt < 3 => {
+                eprintln!("demo attempt {attempt} ended in a fault after a hold-off of the loop, repeating: {line}");
+                attempt += 1;
+            }
+            _ => return (out, stderr),
+        }
+    }
+}
+
 #[test]
 fn demo_runs_a_short_dip_against_its_own_sim_umac_and_prints_json() {
     let dir = tempfile::tempdir().unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
-        .args(["demo", "--json", "--duration", "2", "--out"])
-        .arg(dir.path())
-        // Run from an empty directory: nothing on disk may be needed.
-        .current_dir(dir.path())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    let (out, stderr) = run_demo(dir.path());
     assert!(out.status.success(), "demo failed: {stderr}");
     assert!(
         stderr.contains("t =   1.0 s  running"),

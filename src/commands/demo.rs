@@ -659,7 +659,7 @@ async fn drive(session: &DemoSession) -> Result<(Vec<LoopRecord>, Vec<String>, S
             );
         }
         let s = session.call("status", Call::Status).await?;
-        if let Some(reason) = s["fault"]["reason"].as_str() {
+        if let Some(reason) = crate::daemon::core::fault_text(&s["fault"]) {
             let line = format!(
                 "{}: {reason}",
                 s["fault"]["code"].as_str().unwrap_or("fault")

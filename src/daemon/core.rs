@@ -164,6 +164,20 @@ impl LoopCore {
     }
 }
 
+/// A `status` fault object's reason as people read it: the reason, and the
+/// loop's hold-off before it when there was one. `None` without a fault.
+pub fn fault_text(fault: &Value) -> Option<String> {
+    let reason = fault["reason"].as_str()?;
+    let held_off = &fault["loop_held_off"];
+    Some(match held_off["length_ms"].as_f64() {
+        Some(length) => format!(
+            "{reason} ({:.1} ms after the loop was held off {length:.1} ms)",
+            held_off["ended_ms_before"].as_f64().unwrap_or(0.0)
+        ),
+        None => reason.to_string(),
+    })
+}
+
 impl Core for LoopCore {
     fn call(&mut self, call: Call) -> Result<Value, CallError> {
         match call {
