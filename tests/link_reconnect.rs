@@ -21,6 +21,19 @@ fn open_fds() -> usize {
     std::fs::read_dir("/proc/self/fd").unwrap().count()
 }
 
+/// The fewest descriptors open at any of 20 looks over 100 ms: a connect
+/// attempt in flight holds a socket for a moment (one look at the wrong
+/// instant counted it: "fds grew from 8 to 9"), a leaked one stays.
+fn settled_fds() -> usize {
+    (0..20)
+        .map(|_| {
+            std::thread::sleep(Duration::from_millis(5));
+            open_fds()
+        })
+        .min()
+        .unwrap()
+}
+
 fn wait_for_link(port: &mut LinkPort) -> Box<LinkCycle> {
     let end = Instant::now() + Duration::from_secs(5);
     loop {
@@ -80,10 +93,10 @@ fn reconnects_with_backoff_without_leaking_sockets() {
     };
     let first = attempts(&supervisor);
     std::thread::sleep(Duration::from_millis(200));
-    let fds_then = open_fds();
+    let fds_then = settled_fds();
     let mid = attempts(&supervisor);
     std::thread::sleep(Duration::from_millis(300));
-    let fds_now = open_fds();
+    let fds_now = settled_fds();
     let last = attempts(&supervisor);
     assert!(
         mid > first && last >= mid + 5,
