@@ -31,11 +31,26 @@ pub struct EstimatorConfig {
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
-        Self { bandwidth: 400.0 }
+        Self {
+            bandwidth: Self::DEFAULT_BANDWIDTH,
+        }
     }
 }
 
 impl EstimatorConfig {
+    /// The default bandwidth (rad/s). At 1 kHz 300–1000 rad/s hold the
+    /// wheels; at 500 Hz without output delay (lockstep) it takes ≥ 550, but
+    /// with the one-period output delay of the ASCII cyclic exchange 800
+    /// made the fault suite's sliders lose track (docs/control.md, "What
+    /// was left at 500 Hz"), so the default stays.
+    pub const DEFAULT_BANDWIDTH: f64 = 400.0;
+
+    /// The highest bandwidth allowed at `rate_hz`: `π·rate` (ωT < π, the
+    /// sampling rate's Nyquist frequency in rad/s).
+    pub fn nyquist_limit(rate_hz: f64) -> f64 {
+        std::f64::consts::PI * rate_hz
+    }
+
     /// Checks the bandwidth is positive and finite.
     pub fn validate(&self) -> Result<(), GainError> {
         if self.bandwidth.is_finite() && self.bandwidth > 0.0 {
@@ -147,6 +162,12 @@ mod tests {
         let v = m.unwrap().velocity[0];
         assert!((v - (0.6 * t + 0.1)).abs() < 1e-9, "v = {v}");
         assert!((est.acceleration()[0] - 0.6).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_nyquist_limit_is_pi_times_the_rate() {
+        assert!((EstimatorConfig::nyquist_limit(1000.0) - 3141.592653589793).abs() < 1e-9);
+        assert!(EstimatorConfig::default().bandwidth < EstimatorConfig::nyquist_limit(200.0));
     }
 
     #[test]
