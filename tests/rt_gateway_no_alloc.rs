@@ -30,14 +30,22 @@ fn gateway_cycles_allocate_nothing(mode: CyclicMode) {
     let mut sim_config = SimConfig::shipped();
     sim_config.file.server.listen = "127.0.0.1:0".parse().unwrap();
     sim_config.file.timing.mode = TimingMode::Realtime;
+    // Above the load sharing the machine, as a UMAC (the loop here is this
+    // test's thread, at normal priority).
+    sim_config.file.timing.fifo_priority = Some(70);
     let sim = sim_umac::spawn(sim_config).unwrap();
 
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hcm-gateway.toml");
     let mut config = Config::load(&path).unwrap();
     config.umac.address = sim.local_addr().to_string();
-    config.umac.exchange_deadline_us = 1800;
+    // The shipped 1 kHz (at 500 Hz the law holds the wheels in a period-2
+    // limit cycle that a stall of this thread turned into an encoder_jump
+    // while holding); this test counts allocations, so late replies and
+    // overruns of a normal-priority thread are given room.
+    config.umac.exchange_deadline_us = 900;
     config.umac.missed_cycle_limit = 50;
-    config.rt.rate_hz = 500;
+    config.safety.overrun_streak_limit = 50;
+    config.rt.rate_hz = 1000;
     config.umac.cyclic_mode = mode;
     config.trajectories.clear();
 
