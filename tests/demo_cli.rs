@@ -47,6 +47,8 @@ fn demo_runs_a_short_dip_against_its_own_sim_umac_and_prints_json() {
         "no progress line: {stderr}"
     );
     let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Bursts of a desktop's or VM's latency are tolerated (shipped: 5).
+    assert_eq!(summary["overrun_streak_limit"], 25, "{summary}");
     let rmse = summary["rmse"].as_object().unwrap();
     assert_eq!(rmse.len(), 8, "{summary}");
     for (axis, r) in rmse {

@@ -186,6 +186,9 @@ pub fn embedded_config() -> Result<Config, DemoError> {
     )?)
 }
 
+/// Overruns in a row the demo tolerates before its `overrun_streak` fault.
+const DEMO_OVERRUN_STREAK_LIMIT: u32 = 25;
+
 impl DemoSession {
     /// Starts sim-umac on a free loopback port (in the options' timing) and
     /// the gateway with the paper's controller and the shipped dip.
@@ -216,6 +219,15 @@ impl DemoSession {
         }
         // Without privileges these only warn; skip the warnings on a desktop.
         config.rt.mlockall = false;
+        // A desktop or VM holds the loop off in bursts of several ms (this
+        // development VM: up to 57 ms, docs/performance.md); the shipped 5
+        // overruns in a row is for a dedicated host. What such a burst does
+        // to the machine is still judged by the following-error and encoder
+        // checks.
+        config.safety.overrun_streak_limit = config
+            .safety
+            .overrun_streak_limit
+            .max(DEMO_OVERRUN_STREAK_LIMIT);
 
         let hcm = hcm_model::HcmConfig::shipped();
         let dip: Box<dyn Trajectory> =
@@ -471,6 +483,9 @@ pub struct DemoSummary {
     pub controller: String,
     pub rate_hz: u32,
     pub cyclic_mode: String,
+    /// Overruns in a row that would have stopped the run (the demo's
+    /// tolerance, above the shipped 5).
+    pub overrun_streak_limit: u32,
     pub trajectory_s: f64,
     /// Control cycles of the dip (every one is recorded).
     pub samples: usize,
@@ -597,6 +612,7 @@ async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
         mode_name(session.config.umac.cyclic_mode)
     );
     let dip_s = session.trajectory_duration;
+    let overrun_streak_limit = session.config.safety.overrun_streak_limit;
     let result = drive(&session).await;
     let timing = session.timing().await;
     session.shutdown().await;
@@ -610,6 +626,7 @@ async fn run_demo(args: &DemoArgs) -> Result<DemoSummary, DemoError> {
         controller: "ABSMC+NDO".into(),
         rate_hz: options.rate_hz.unwrap_or(embedded_config()?.rt.rate_hz),
         cyclic_mode: mode_name(embedded_config()?.umac.cyclic_mode).into(),
+        overrun_streak_limit,
         trajectory_s: trace.time.last().copied().unwrap_or(0.0),
         samples: trace.time.len(),
         missing_samples,
