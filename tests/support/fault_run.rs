@@ -326,6 +326,8 @@ pub fn run_with(scenario: &Scenario, settings: &DaemonSettings) -> Outcome {
                 "{}: a fault after a hold-off of the loop while holding after recovery, enabling again: {}",
                 scenario.name, s["fault"]
             );
+            // A link fault drops the link: reset once it is back.
+            status_until(&mut c, Duration::from_secs(10), |s| s["link_up"] == true).await;
             assert_eq!(c.ok("reset", json!({})).await["state"], "idle");
             let e = c.call("enable", json!({})).await;
             assert_eq!(e["result"]["state"], "enabled", "enable after reset: {e}");
