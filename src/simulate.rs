@@ -11,15 +11,15 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use hcm_model::{HcmConfig, Plant, PlantOptions, Sensors, Trajectory, Vector, AXES};
+use hcm_model::{HcmConfig, Plant, PlantOptions, PlantState, Sensors, Trajectory, Vector, AXES};
 use serde::Serialize;
 
 use crate::control::chattering::{self, Chattering};
 use crate::control::gains::Law;
 pub use crate::control::AxisControllers;
 use crate::control::{
-    ControllerSettings, EstimatorConfig, GainError, Output, ResistiveTerm, StateEstimator,
-    Switching,
+    ControllerSettings, EstimatorConfig, GainError, Measurement, Output, ResistiveTerm,
+    StateEstimator, Switching,
 };
 
 /// Axis names in the model's order.
@@ -245,6 +245,26 @@ pub(crate) fn gather(
     out
 }
 
+/// What the controller sees of the true plant state: the encoders' counts
+/// and the ADC's currents, through the state estimator (`dt` since the last
+/// sample).
+pub fn sense(
+    sensors: &Sensors,
+    estimator: &mut StateEstimator<AXES>,
+    truth: &PlantState,
+    dt: f64,
+) -> Measurement<AXES> {
+    let q: [f64; AXES] = truth.q.into();
+    let i: [f64; AXES] = truth.i.into();
+    let q_measured = sensors.positions_from_counts(&sensors.encoder_counts(&q));
+    let i_measured = sensors.currents_from_adc(&sensors.adc_counts(&i));
+    estimator.update(
+        &Vector::<AXES>::from(q_measured),
+        &Vector::<AXES>::from(i_measured),
+        dt,
+    )
+}
+
 /// Runs one closed loop on the machine `config` along `trajectory`.
 pub fn run(
     config: &HcmConfig,
@@ -298,13 +318,7 @@ pub fn run(
         let truth = *plant.state();
         let q: [f64; AXES] = truth.q.into();
         let i: [f64; AXES] = truth.i.into();
-        let q_measured = sensors.positions_from_counts(&sensors.encoder_counts(&q));
-        let i_measured = sensors.currents_from_adc(&sensors.adc_counts(&i));
-        let measured = estimator.update(
-            &Vector::<AXES>::from(q_measured),
-            &Vector::<AXES>::from(i_measured),
-            period,
-        );
+        let measured = sense(&sensors, &mut estimator, &truth, period);
         let desired = trajectory.eval(t);
 
         let error: [f64; AXES] = std::array::from_fn(|a| q[a] - desired.q[a]);

@@ -94,13 +94,10 @@ fn hold_with_twist_using(
         // Held for 2 periods (one exchange missed), then 3 (two missed).
         let missed = miss_every.is_some_and(|n| k >= n && (1..=1 + (k / n) % 2).contains(&(k % n)));
         if !missed {
-            let q: [f64; AXES] = truth.q.into();
-            let i: [f64; AXES] = truth.i.into();
-            let q_measured = sensors.positions_from_counts(&sensors.encoder_counts(&q));
-            let i_measured = sensors.currents_from_adc(&sensors.adc_counts(&i));
-            let measured = estimator.update(
-                &Vector::<AXES>::from(q_measured),
-                &Vector::<AXES>::from(i_measured),
+            let measured = hcm_gateway::simulate::sense(
+                &sensors,
+                &mut estimator,
+                &truth,
                 since_sample as f64 * period,
             );
             let (u, _, _) = controllers.step(&measured, &desired, since_sample as f64 * period);
