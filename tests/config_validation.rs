@@ -337,41 +337,74 @@ fn check_config_subcommand_exit_codes() {
     );
 }
 
+/// `check-config` on the shipped files with the dip edited by `edit`: the
+/// edited text, its path and the command's stderr (it must fail).
+fn check_config_with_dip(edit: impl FnOnce(String) -> String) -> (String, PathBuf, String) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path();
+    for f in ["hcm-gateway.toml", "hcm.toml"] {
+        std::fs::copy(root.join(f), dir.join(f)).unwrap();
+    }
+    let dip = edit(std::fs::read_to_string(root.join("trajectory-dip.toml")).unwrap());
+    let file = dir.join("trajectory-dip.toml");
+    std::fs::write(&file, &dip).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+        .arg("check-config")
+        .arg(dir.join("hcm-gateway.toml"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    (dip, file, err)
+}
+
+/// Whether `err` has a line at `file`'s line of `needle` naming `key`.
+fn reported_at(err: &str, dip: &str, file: &Path, needle: &str, key: &str) -> bool {
+    let (line, _) = line_column(dip, needle);
+    let at = format!("{}:{line}:", file.display());
+    err.lines()
+        .any(|l| l.contains(&at) && l.contains(&format!("key `{key}`")))
+}
+
 /// `check-config` reads every trajectory file the configuration names, as
 /// `run` does, and reports each of its schema errors at its position.
 #[test]
 fn check_config_reports_every_trajectory_error_with_its_position() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
-    let dir = tempfile::tempdir().unwrap();
-    for f in ["hcm-gateway.toml", "hcm.toml"] {
-        std::fs::copy(root.join(f), dir.path().join(f)).unwrap();
-    }
-    let dip = std::fs::read_to_string(root.join("trajectory-dip.toml"))
-        .unwrap()
-        .replacen("duration = 22.0", "duration = \"long\"", 1)
-        .replacen("depth = 0.25", "depth = 0.25\nextra = 1", 1)
-        .replacen("coordinate = \"travel\"", "coordinate = \"sideways\"", 1);
-    let file = dir.path().join("trajectory-dip.toml");
-    std::fs::write(&file, &dip).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
-        .arg("check-config")
-        .arg(dir.path().join("hcm-gateway.toml"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (dip, file, err) = check_config_with_dip(|dip| {
+        dip.replacen("duration = 22.0", "duration = \"long\"", 1)
+            .replacen("depth = 0.25", "depth = 0.25\nextra = 1", 1)
+            .replacen("coordinate = \"travel\"", "coordinate = \"sideways\"", 1)
+    });
     assert!(err.contains("key `trajectories.dip`"), "{err}");
     for (needle, key) in [
         ("\"long\"", "duration"),
         ("extra = 1", "start.extra"),
         ("\"sideways\"", "move[0].coordinate"),
     ] {
-        let (line, column) = line_column(&dip, needle);
-        let at = format!("{}:{line}:", file.display());
         assert!(
-            err.lines()
-                .any(|l| l.contains(&at) && l.contains(&format!("key `{key}`"))),
-            "{key} at line {line} (column {column}) not in {err}"
+            reported_at(&err, &dip, &file, needle, key),
+            "{key} at {needle} not in {err}"
+        );
+    }
+}
+
+/// `check-config` lists every broken rule of a trajectory (after its schema
+/// passed), each at its line: here a move past the duration and a lift that
+/// overlaps the lowering.
+#[test]
+fn check_config_reports_every_broken_trajectory_rule_with_its_position() {
+    let (dip, file, err) = check_config_with_dip(|dip| {
+        dip.replacen("end = 20.0\nto = 0.8", "end = 30.0\nto = 0.8", 1)
+            .replacen("start = 16.0", "start = 5.0", 1)
+    });
+    for (needle, key) in [
+        ("end = 30.0", "move[0].end"),
+        ("start = 5.0", "move[3].start"),
+    ] {
+        assert!(
+            reported_at(&err, &dip, &file, needle, key),
+            "{key} at {needle} not in {err}"
         );
     }
 }

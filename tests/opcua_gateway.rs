@@ -3,7 +3,7 @@
 //! client over the loopback: the node tree browsed, values read, a write
 //! refused, data-change notifications while a trajectory runs (the move
 //! held at a sim-umac breakpoint, so the run is the same at any load),
-//! `EStop` with `allow_stop`, a client whose certificate is not in the
+//! `EStop` with `allow_stop` and neither without it, a client whose certificate is not in the
 //! trust list refused and logged, and the server gone once the daemon has
 //! shut down cleanly. Certificates are made in scratch directories.
 
@@ -361,6 +361,28 @@ fn a_client_outside_the_trust_list_is_refused_and_logged_then_trusted() {
         let ns = session.get_namespace_index(NAMESPACE_URI).await.unwrap();
         let state = read(&session, &id(ns, "HcmGateway.State")).await;
         assert!(!string_of(&state).is_empty());
+        // Without `allow_stop` (the default) there is no Stop or EStop to
+        // browse, and a call by their ids is refused without effect.
+        let root = id(ns, "HcmGateway");
+        let top = names(&session, &root).await;
+        assert!(top.contains(&"State".to_string()), "{top:?}");
+        for method in ["Stop", "EStop"] {
+            assert!(!top.contains(&method.to_string()), "{method} in {top:?}");
+            let r = session
+                .call_one(CallMethodRequest {
+                    object_id: root.clone(),
+                    method_id: id(ns, &format!("HcmGateway.{method}")),
+                    input_arguments: None,
+                })
+                .await;
+            let code = match r {
+                Ok(result) => result.status_code,
+                Err(code) => code,
+            };
+            assert!(code.is_bad(), "{method}: {code}");
+        }
+        let after = string_of(&read(&session, &id(ns, "HcmGateway.State")).await);
+        assert_ne!(after, "fault", "a refused call had an effect");
         let _ = session.disconnect().await;
         task.abort();
         let wrong = IdentityToken::UserName("scada".into(), "not-the-password".into());

@@ -9,7 +9,7 @@ use serde::Deserialize;
 use crate::config::{read_file, ConfigError, HcmConfig, AXES};
 use crate::dynamics::Vector;
 use crate::kinematics::{Jet, LiftGeometry, SIDE_JOINTS};
-use crate::located;
+use crate::located::{self, KeyError};
 
 /// The shipped trajectory, embedded so tests and the demo need no files.
 pub const SHIPPED_TRAJECTORY_TOML: &str = include_str!("../../config/trajectory-dip.toml");
@@ -41,6 +41,49 @@ impl Coordinate {
     fn index(self) -> usize {
         self as usize
     }
+}
+
+impl Coordinate {
+    /// The key of this coordinate's start value.
+    fn start_key(self) -> &'static str {
+        match self {
+            Coordinate::Centre => "start.centre",
+            Coordinate::Depth => "start.depth",
+            Coordinate::Turnover => "start.turnover",
+            Coordinate::Travel => "start.travel",
+        }
+    }
+}
+
+/// The task coordinates joint `axis` follows: the sliders the apex (centre
+/// and depth), the wheels the turnover, the travel axes the travel.
+fn joint_coordinates(axis: usize) -> &'static [Coordinate] {
+    match axis {
+        0..=3 => &[Coordinate::Depth, Coordinate::Centre],
+        4 | 5 => &[Coordinate::Turnover],
+        _ => &[Coordinate::Travel],
+    }
+}
+
+/// The key to blame for where `coordinates` are at `t`: the move of one of
+/// them under way then, or else the last one to end before `t` (its `to`),
+/// or else the first coordinate's start value.
+fn responsible_key(config: &TrajectoryConfig, coordinates: &[Coordinate], t: f64) -> String {
+    let ours = || {
+        config
+            .moves
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| coordinates.contains(&m.coordinate))
+    };
+    if let Some((k, _)) = ours().find(|(_, m)| m.start < t && t <= m.end) {
+        return format!("move[{k}]");
+    }
+    ours()
+        .filter(|(_, m)| m.end <= t)
+        .max_by(|(_, a), (_, b)| a.end.total_cmp(&b.end))
+        .map(|(k, _)| format!("move[{k}].to"))
+        .unwrap_or_else(|| coordinates[0].start_key().to_string())
 }
 
 /// The task values at t = 0.
@@ -195,21 +238,25 @@ impl Trajectory {
     }
 
     /// Parses trajectory text for the machine `hcm`; `origin` names it in
-    /// errors. Every schema error (every key, every `[[move]]`) is reported
-    /// at once with its line and column ([`ConfigError::Located`]); the
-    /// rules after it, the first broken one.
+    /// errors. Every error is reported at once, each with its line and
+    /// column ([`ConfigError::Located`]): every schema error (every key,
+    /// every `[[move]]`), or else every broken rule.
     pub fn from_toml_str(text: &str, origin: &str, hcm: &HcmConfig) -> Result<Self, ConfigError> {
+        let located = |errors| ConfigError::Located {
+            file: origin.to_string(),
+            errors,
+        };
         let config: TrajectoryConfig = located::deserialize(
             text,
             &TRAJECTORY_KEYS,
             &TRAJECTORY_REQUIRED,
             read_trajectory_key,
         )
-        .map_err(|errors| ConfigError::Located {
-            file: origin.to_string(),
-            errors,
-        })?;
-        Self::from_config(&config, origin, hcm)
+        .map_err(located)?;
+        Self::checked(&config, hcm).map_err(|mut errors| {
+            located::locate(text, &mut errors);
+            located(errors)
+        })
     }
 
     /// The shipped dip for the shipped machine.
@@ -226,20 +273,29 @@ impl Trajectory {
         }
     }
 
-    /// Validates a parsed trajectory against the machine.
+    /// Validates a parsed trajectory against the machine: every broken rule
+    /// at once ([`ConfigError::Located`], without positions: the text is not
+    /// known here).
     pub fn from_config(
         config: &TrajectoryConfig,
         origin: &str,
         hcm: &HcmConfig,
     ) -> Result<Self, ConfigError> {
-        let invalid = |key: String, message: String| ConfigError::Invalid {
+        Self::checked(config, hcm).map_err(|errors| ConfigError::Located {
             file: origin.to_string(),
-            key,
-            message,
-        };
+            errors,
+        })
+    }
+
+    /// The trajectory, or every rule it breaks, each naming its key: the
+    /// numbers and the moves' order first; when those hold, where the path
+    /// leaves the reachable depths or a joint's limit switches (the first
+    /// time for each, naming the move that takes it there).
+    fn checked(config: &TrajectoryConfig, hcm: &HcmConfig) -> Result<Self, Vec<KeyError>> {
+        let mut errors = Vec::new();
         if !(config.duration.is_finite() && config.duration > 0.0) {
-            return Err(invalid(
-                "duration".into(),
+            errors.push(KeyError::new(
+                "duration",
                 format!(
                     "must be a positive number of seconds, got {}",
                     config.duration
@@ -254,8 +310,8 @@ impl Trajectory {
             ("start.travel", s.travel),
         ] {
             if !v.is_finite() {
-                return Err(invalid(
-                    key.into(),
+                errors.push(KeyError::new(
+                    key,
                     format!("must be a finite number, got {v}"),
                 ));
             }
@@ -269,13 +325,14 @@ impl Trajectory {
             let m = &config.moves[k];
             let c = m.coordinate.index();
             if !(m.start.is_finite() && m.end.is_finite() && m.to.is_finite()) {
-                return Err(invalid(
+                errors.push(KeyError::new(
                     format!("move[{k}]"),
-                    "start, end and to must be finite".into(),
+                    "start, end and to must be finite",
                 ));
+                continue;
             }
             if !(m.start >= 0.0 && m.end > m.start && m.end <= config.duration) {
-                return Err(invalid(
+                errors.push(KeyError::new(
                     format!("move[{k}].end"),
                     format!(
                         "a move needs 0 <= start < end <= duration ({}), got start {} end {}",
@@ -284,7 +341,7 @@ impl Trajectory {
                 ));
             }
             if m.start < busy_until[c] {
-                return Err(invalid(
+                errors.push(KeyError::new(
                     format!("move[{k}].start"),
                     format!(
                         "{:?} is still moving until {} s; moves of one coordinate must not overlap",
@@ -292,7 +349,7 @@ impl Trajectory {
                     ),
                 ));
             }
-            busy_until[c] = m.end;
+            busy_until[c] = busy_until[c].max(m.end);
             blends.push(Blend {
                 coordinate: m.coordinate,
                 start: m.start,
@@ -301,6 +358,9 @@ impl Trajectory {
             });
             value[c] = m.to;
         }
+        if !errors.is_empty() {
+            return Err(errors);
+        }
         let trajectory = Self {
             name: config.name.clone(),
             duration: config.duration,
@@ -308,43 +368,53 @@ impl Trajectory {
             blends,
             geometry: LiftGeometry::from_config(hcm),
         };
-        trajectory.check_reachable(origin, hcm)?;
-        Ok(trajectory)
+        let errors = trajectory.unreachable(config, hcm);
+        if errors.is_empty() {
+            Ok(trajectory)
+        } else {
+            Err(errors)
+        }
     }
 
-    /// Samples the trajectory and rejects it if a depth is unreachable or a
-    /// joint leaves its limit switches.
-    fn check_reachable(&self, origin: &str, hcm: &HcmConfig) -> Result<(), ConfigError> {
+    /// Samples the trajectory: the first time each joint leaves its limit
+    /// switches, up to the first time the depth leaves the reachable range
+    /// (which ends the check), each keyed by the move of its coordinates
+    /// under way then (or the last one before it), else by the start value.
+    fn unreachable(&self, config: &TrajectoryConfig, hcm: &HcmConfig) -> Vec<KeyError> {
         const SAMPLES: usize = 4000;
         let names = crate::AXIS_NAMES;
+        let mut errors = Vec::new();
+        let mut joint_reported = [false; AXES];
         for n in 0..=SAMPLES {
             let t = self.duration * n as f64 / SAMPLES as f64;
             let task = self.task(t);
             if !(task.depth[0] > 0.0 && task.depth[0] < hcm.mechanism.L1) {
-                return Err(ConfigError::Invalid {
-                    file: origin.to_string(),
-                    key: "move".into(),
-                    message: format!(
+                errors.push(KeyError::new(
+                    responsible_key(config, &[Coordinate::Depth], t),
+                    format!(
                         "depth {:.4} m at t = {t:.3} s is outside the reachable range (0, L1 = {} m)",
                         task.depth[0], hcm.mechanism.L1
                     ),
-                });
+                ));
+                // Joint positions are meaningless past an unreachable depth.
+                break;
             }
             let q = self.eval(t).q;
             for k in 0..AXES {
-                if q[k] < hcm.limits.lower[k] || q[k] > hcm.limits.upper[k] {
-                    return Err(ConfigError::Invalid {
-                        file: origin.to_string(),
-                        key: "move".into(),
-                        message: format!(
+                if !joint_reported[k] && (q[k] < hcm.limits.lower[k] || q[k] > hcm.limits.upper[k])
+                {
+                    joint_reported[k] = true;
+                    errors.push(KeyError::new(
+                        responsible_key(config, joint_coordinates(k), t),
+                        format!(
                             "joint {} reaches {:.4} at t = {t:.3} s, outside its limit switches [{}, {}] (hcm limits.lower/upper)",
                             names[k], q[k], hcm.limits.lower[k], hcm.limits.upper[k]
                         ),
-                    });
+                    ));
                 }
             }
         }
-        Ok(())
+        errors
     }
 
     /// The trajectory's name.

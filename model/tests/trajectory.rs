@@ -222,14 +222,22 @@ fn errors_name_the_file_and_the_key() {
          [[move]]\ncoordinate = \"depth\"\nstart = 2.0\nend = 4.0\nto = 0.3\n"
     );
     match load(&overlap) {
-        Err(ConfigError::Invalid { key, .. }) => assert_eq!(key, "move[1].start"),
+        Err(ConfigError::Located { errors, .. }) => {
+            assert_eq!(errors.len(), 1, "{errors:?}");
+            assert_eq!(errors[0].key, "move[1].start");
+        }
         other => panic!("expected an overlap error, got {other:?}"),
     }
     let too_deep =
         format!("{HEADER}[[move]]\ncoordinate = \"depth\"\nstart = 1.0\nend = 3.0\nto = 0.49\n");
     match load(&too_deep) {
-        Err(ConfigError::Invalid { message, .. }) => {
-            assert!(message.contains("limit"), "{message}")
+        Err(ConfigError::Located { errors, .. }) => {
+            assert!(
+                errors
+                    .iter()
+                    .all(|e| e.message.contains("limit") && e.key == "move[0]"),
+                "{errors:?}"
+            )
         }
         other => panic!("expected a limit error, got {other:?}"),
     }
@@ -244,4 +252,62 @@ fn shipped_file_on_disk_matches_the_embedded_one() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/trajectory-dip.toml");
     let from_disk = Trajectory::from_file(path, &HcmConfig::shipped()).unwrap();
     assert_eq!(from_disk, Trajectory::shipped());
+}
+
+/// Every broken rule of a file is reported at once, each at its own line:
+/// an overlap, a move past the duration and a non-positive duration's
+/// neighbour do not hide one another.
+#[test]
+fn every_broken_rule_is_reported_at_its_line() {
+    let text = format!(
+        "{HEADER}[[move]]\ncoordinate = \"depth\"\nstart = 1.0\nend = 3.0\nto = 0.4\n\
+         [[move]]\ncoordinate = \"depth\"\nstart = 2.0\nend = 4.0\nto = 0.3\n\
+         [[move]]\ncoordinate = \"travel\"\nstart = 5.0\nend = 99.0\nto = 1.0\n\
+         [[move]]\ncoordinate = \"turnover\"\nstart = 1.0\nend = 2.0\nto = 0.5\n\
+         [[move]]\ncoordinate = \"turnover\"\nstart = 1.5\nend = 2.5\nto = 0.0\n"
+    );
+    let Err(ConfigError::Located { errors, .. }) = load(&text) else {
+        panic!("expected every broken rule");
+    };
+    let keys: Vec<&str> = errors.iter().map(|e| e.key.as_str()).collect();
+    assert_eq!(keys.len(), 3, "{errors:?}");
+    for key in ["move[1].start", "move[2].end", "move[4].start"] {
+        assert!(keys.contains(&key), "{key} missing from {errors:?}");
+    }
+    // Each at the line of its own `[[move]]` element.
+    let move_lines: Vec<usize> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| l.starts_with("[[move]]"))
+        .map(|(n, _)| n + 1)
+        .collect();
+    for e in &errors {
+        let at = e.at.unwrap_or_else(|| panic!("{e:?} has no position"));
+        let k: usize = e.key[5..6].parse().unwrap();
+        assert!(
+            at.line > move_lines[k] && move_lines.get(k + 1).is_none_or(|&next| at.line < next),
+            "{e:?} not inside move {k} (lines {move_lines:?})"
+        );
+    }
+}
+
+/// Where the path leaves the machine, each joint's first violation is
+/// reported once, naming the move that takes it there.
+#[test]
+fn every_joint_past_its_limits_is_reported_once() {
+    let text = format!(
+        "{HEADER}[[move]]\ncoordinate = \"travel\"\nstart = 1.0\nend = 3.0\nto = 1.0e3\n\
+         [[move]]\ncoordinate = \"turnover\"\nstart = 4.0\nend = 6.0\nto = 1.0e3\n"
+    );
+    let Err(ConfigError::Located { errors, .. }) = load(&text) else {
+        panic!("expected the limit errors");
+    };
+    let joints: Vec<&str> = errors
+        .iter()
+        .map(|e| e.message.split_whitespace().nth(1).unwrap())
+        .collect();
+    assert_eq!(joints, ["travel1", "travel2", "phi1", "phi2"], "{errors:?}");
+    assert_eq!(errors[0].key, "move[0]");
+    assert_eq!(errors[2].key, "move[1]");
+    assert!(errors.iter().all(|e| e.at.is_some()), "{errors:?}");
 }
