@@ -57,6 +57,7 @@ fn context() -> CycleContext {
         period: Duration::from_millis(1),
         overrun_streak: 0,
         woke: Instant::now(),
+        lockstep: false,
     }
 }
 

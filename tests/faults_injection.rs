@@ -71,7 +71,7 @@ const fn link_fault(
         safe_within: within,
         axis_within: within,
         reported_within: within,
-        release_jumps: false,
+        release_may_jump: false,
         moved_within: None,
         twist_within: None,
     }
@@ -122,7 +122,7 @@ const FROZEN_ENCODER: Scenario = Scenario {
     safe_within: FROZEN,
     axis_within: FROZEN,
     reported_within: FROZEN,
-    release_jumps: true,
+    release_may_jump: true,
     // Before the effort-without-motion check (realtime, docs/faults.md):
     // following_error after 836–847 ms and ≈ 261 mm.
     moved_within: Some(0.030),
@@ -137,7 +137,7 @@ const LIMIT_SWITCH: Scenario = Scenario {
     safe_within: CONTROLLED,
     axis_within: OWN_AXIS,
     reported_within: OWN_AXIS,
-    release_jumps: false,
+    release_may_jump: false,
     moved_within: None,
     twist_within: None,
 };
@@ -150,7 +150,7 @@ const AMPLIFIER: Scenario = Scenario {
     safe_within: CONTROLLED,
     axis_within: OWN_AXIS,
     reported_within: OWN_AXIS,
-    release_jumps: false,
+    release_may_jump: false,
     moved_within: None,
     twist_within: None,
 };
@@ -163,7 +163,7 @@ const AMPLIFIER_WHEEL: Scenario = Scenario {
     safe_within: CONTROLLED,
     axis_within: OWN_AXIS,
     reported_within: OWN_AXIS,
-    release_jumps: false,
+    release_may_jump: false,
     moved_within: None,
     twist_within: Some((5, 6, 0.0005)),
 };
@@ -472,7 +472,7 @@ fn killed_with_sigkill(
         safe_within: bound,
         axis_within: bound,
         reported_within: Duration::ZERO,
-        release_jumps: false,
+        release_may_jump: false,
         moved_within: None,
         twist_within: None,
     };

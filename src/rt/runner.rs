@@ -36,8 +36,25 @@ pub struct CycleContext {
     /// Consecutive cycles, up to the previous one, that overran.
     pub overrun_streak: u32,
     /// The wall-clock instant that corresponds to `now`: `now` plus the
-    /// time elapsed since is "now" on the cycle's clock later in the cycle.
+    /// time elapsed since is "now" on the cycle's clock later in the cycle
+    /// ([`CycleContext::clock_now`]), except in lockstep.
     pub woke: std::time::Instant,
+    /// The loop is paced in lockstep: its clock moves only between wakes.
+    pub lockstep: bool,
+}
+
+impl CycleContext {
+    /// "Now" on the cycle's clock later in the cycle: `now` plus the wall
+    /// time since the wake; in lockstep `now` itself, since the wall time a
+    /// cycle's work takes there (a break held, a loaded machine) is no
+    /// simulated time.
+    pub fn clock_now(&self) -> Duration {
+        if self.lockstep {
+            self.now
+        } else {
+            self.now + self.woke.elapsed()
+        }
+    }
 }
 
 /// The work done each cycle: the link exchange and the controller plug in
@@ -252,6 +269,7 @@ impl<C: Cycle, P: Pacer> LoopRunner<C, P> {
             period: self.config.period,
             overrun_streak: self.overrun_streak,
             woke,
+            lockstep: self.pacer.is_lockstep(),
         };
 
         for _ in 0..self.config.commands_per_cycle {

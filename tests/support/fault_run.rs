@@ -53,8 +53,12 @@ pub struct Scenario {
     pub axis_within: Duration,
     /// Bound on the time to `status` reporting the fault.
     pub reported_within: Duration,
-    /// Releasing the fault makes the encoder jump (a frozen encoder).
-    pub release_jumps: bool,
+    /// The fault freezes the axis's encoder: releasing it steps the reading
+    /// to the true position, an `encoder_jump` of its own when the step is
+    /// beyond the daemon's bound (`encoder_jump_factor` × the axis's
+    /// `max_speed` × the time since the last reading: at 500 Hz twice the
+    /// 1 kHz bound).
+    pub release_may_jump: bool,
     /// Bound on how far the faulted axis truly moves from the injection to
     /// the fault being reported (m or rad).
     pub moved_within: Option<f64>,
@@ -165,6 +169,8 @@ pub struct Rig {
     pub addr: SocketAddr,
     pub daemon: Daemon,
     pub dir: tempfile::TempDir,
+    /// The daemon's configuration as it reads it.
+    pub config: hcm_gateway::config::Config,
 }
 
 impl Rig {
@@ -181,11 +187,13 @@ impl Rig {
             &config,
             &socket,
         );
+        let config = hcm_gateway::config::Config::load(&config).expect("the scratch configuration");
         Self {
             sim,
             addr,
             daemon,
             dir,
+            config,
         }
     }
 
@@ -447,6 +455,33 @@ pub fn run_with(scenario: &Scenario, settings: &DaemonSettings) -> Outcome {
 /// a reply held late is released at the next step), let the daemon go on,
 /// reset, enable again; returns the path taken.
 fn recover(rt: &tokio::runtime::Runtime, c: &mut Client, rig: &Rig, scenario: &Scenario) -> String {
+    let jumps = scenario.release_may_jump && {
+        let k = scenario.axis.expect("a frozen encoder has an axis") - 1;
+        let frozen = rt.block_on(c.ok("status", json!({})))["position"][k]
+            .as_f64()
+            .expect("a position");
+        let truth = {
+            let m = rig.sim.machine();
+            let m = m.lock().expect("machine lock");
+            m.plant().state().q[k]
+        };
+        // The daemon judges the step against the most time that can have
+        // passed since its last reading: that was the reply held at the
+        // break, taken no earlier than its request a period before the
+        // cycle it arrived in, so two periods.
+        let bound = rig.config.safety.encoder_jump_factor
+            * rig.config.axes[k].max_speed
+            * 2.0
+            * rig.config.period().as_secs_f64();
+        let step = (truth - frozen).abs();
+        println!(
+            "FROZEN-RELEASE | axis {} | step {:.2} mm | bound {:.2} mm |",
+            k + 1,
+            step * 1e3,
+            bound * 1e3
+        );
+        step > bound
+    };
     faults::sim_command(rig.addr, "SIM FAULT CLEAR");
     rig.sim.clear_break();
     rt.block_on(async {
@@ -458,10 +493,11 @@ fn recover(rt: &tokio::runtime::Runtime, c: &mut Client, rig: &Rig, scenario: &S
         let mut path = vec!["reset → idle"];
         let (r, mut s) = settled(c, "reset").await;
         assert_eq!(r["result"]["state"], "idle", "{r}");
-        if scenario.release_jumps {
+        if jumps {
             // The encoder frozen during the fault jumps to the true
-            // position when released: read in the reset's own cycle, that
-            // is a fault of its own (encoder_jump, seen while idle).
+            // position when released: read in the reset's own cycle, a
+            // step beyond the bound is a fault of its own (encoder_jump,
+            // seen while idle). Within it, reset goes straight to idle.
             assert_eq!(s["state"], "fault", "{s}");
             assert_eq!(s["fault"]["code"], "encoder_jump", "{s}");
             let (r, again) = settled(c, "reset").await;

@@ -68,6 +68,7 @@ mod tests {
             period: us(1000),
             overrun_streak: 0,
             woke: Instant::now(),
+            lockstep: false,
         };
         assert_eq!(grid_slot(&ctx(5_300, 5_300)), us(5_300));
         assert_eq!(grid_slot(&ctx(5_300, 6_290)), us(5_300));

@@ -210,7 +210,7 @@ impl GatewayCycle {
                 // On the cycle's clock: from its wake, not from the
                 // exchange's start (a hold-off in between would otherwise
                 // shrink the window the reading is judged in).
-                reading.feedback.read_by = ctx.now + ctx.woke.elapsed();
+                reading.feedback.read_by = ctx.clock_now();
                 // A reply more than a period after its request: the host
                 // was held off in between, and the reading is taken to be
                 // as late as the reply, the slot of its arrival (the
