@@ -490,3 +490,37 @@ fn absmc_ndo2_holds_the_wheels_at_500_hz_with_the_default_estimator() {
     );
     assert_damped(&run, twist, "500 Hz ABSMC+NDO2, estimator 400 rad/s");
 }
+
+/// ABSMC+NDO2 told the realtime ASCII exchange's one-period output delay
+/// (`output_delay_periods = 1`) and run under it: the law computes each
+/// voltage for the state its hold starts at (the nominal model driven by
+/// the outputs already on their way, docs/control.md "State prediction
+/// across the output delay"), and the twist dies out at 500 Hz with the
+/// default estimator and at 1 kHz, also with missed exchanges. (Without
+/// the prediction the same holds run away to ≈ 76 mrad at the 48 V limit
+/// at 500 Hz and hold a ≈ 4.6 mrad limit cycle at 48 V at 1 kHz.)
+#[test]
+fn absmc_ndo2_predicting_the_ascii_output_delay_holds_the_wheels() {
+    let mut settings = ControllerSettings {
+        kind: hcm_gateway::control::Law::AbsmcNdo2,
+        ..ControllerSettings::default()
+    };
+    settings.absmc_ndo2.output_delay_periods = 1.0;
+    let twist = 2e-3;
+    for (rate, miss_every) in [(500.0, None), (1000.0, None), (1000.0, Some(97))] {
+        let run = hold_with_twist_using(
+            &settings,
+            EstimatorConfig::default(),
+            rate,
+            twist,
+            miss_every,
+            1.0,
+            true,
+        );
+        assert_damped(
+            &run,
+            twist,
+            &format!("{rate} Hz ABSMC+NDO2, one period late and predicted, misses {miss_every:?}"),
+        );
+    }
+}

@@ -360,6 +360,60 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         }
     }
 
+    /// Whether the law predicts the state across the output delay
+    /// (ABSMC+NDO2 only).
+    fn ndo2_predicts_state(&self) -> bool {
+        matches!(self.config.gains, ControllerGains::AbsmcNdo2(_))
+    }
+
+    /// The state `delay` after the sample, from the nominal model with the
+    /// disturbance estimates, driven by the outputs already on their way:
+    /// the output of `k + 1` cycles ago is held until `delay − k·T` from
+    /// now. Per hold the current follows its first-order response at the
+    /// sampled speed, and the speed and position the mean torque of it (the
+    /// model evaluated once, at the sample).
+    #[allow(clippy::too_many_arguments)]
+    fn predicted_state(
+        &self,
+        at: &ModelAt<N>,
+        q: &Vector<N>,
+        v: &Vector<N>,
+        i: &Vector<N>,
+        d1_force: &Vector<N>,
+        d2_volts: &Vector<N>,
+        delay: f64,
+        period: f64,
+    ) -> (Vector<N>, Vector<N>, Vector<N>) {
+        let (mut q, mut v, mut i) = (*q, *v, *i);
+        let Some(mass) = at.mass.cholesky() else {
+            return (q, v, i);
+        };
+        let holds = ((delay / period).ceil() as usize).min(APPLIED_HISTORY - 1);
+        for k in (0..holds).rev() {
+            let h = (delay - k as f64 * period).min(period);
+            if h <= 0.0 {
+                continue;
+            }
+            let u = self.applied[k];
+            let mut mean_current = Vector::zeros();
+            for j in 0..N {
+                let (r, l) = (self.resistance[j], self.inductance[j]);
+                let settled = (u[j] - self.back_emf[j] * v[j] + d2_volts[j]) / r;
+                let decay = (-h * r / l).exp();
+                let start = i[j] - settled;
+                mean_current[j] = settled + start * (1.0 - decay) * l / (r * h);
+                i[j] = settled + start * decay;
+            }
+            let force = self.torque_gain.component_mul(&mean_current) + d1_force
+                - at.coriolis * v
+                - at.gravity;
+            let a = mass.solve(&force);
+            q += v * h + a * (0.5 * h * h);
+            v += a * h;
+        }
+        (q, v, i)
+    }
+
     /// A cycle whose inputs or result were not finite: 0 V, nothing updated.
     fn reject(&mut self) -> Output<N> {
         self.push_applied(Vector::zeros());
@@ -382,15 +436,15 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         period: f64,
     ) -> Output<N> {
         let (q, v, i) = (measured.position, measured.velocity, measured.current);
-        let at = self.evaluate(&q, &v);
+        let sampled = self.evaluate(&q, &v);
 
         let delay = self.output_delay_periods() * period;
         let held = self.held_over_last_interval();
         let (d1_force, d2_volts) = match &mut self.ndo {
             Some(ndo) => {
                 let sample = NdoSample {
-                    momentum: at.mass * v,
-                    smooth_force: at.coriolis.transpose() * v - at.gravity,
+                    momentum: sampled.mass * v,
+                    smooth_force: sampled.coriolis.transpose() * v - sampled.gravity,
                     velocity: v,
                     current: i,
                 };
@@ -408,6 +462,17 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
             }
             None => (Vector::zeros(), Vector::zeros()),
         };
+        // Under an output delay ABSMC+NDO2 computes the voltage for the
+        // state and the reference its hold will start at.
+        let (q, v, i, desired, at) = if delay > 0.0 && self.ndo2_predicts_state() {
+            let ahead =
+                self.predicted_state(&sampled, &q, &v, &i, &d1_force, &d2_volts, delay, period);
+            let at = self.evaluate(&ahead.0, &ahead.1);
+            (ahead.0, ahead.1, ahead.2, desired_ahead(desired, delay), at)
+        } else {
+            (q, v, i, *desired, sampled)
+        };
+        let desired = &desired;
 
         let (c1, c2) = self.position_gains();
         let z1 = q - desired.position;
@@ -552,6 +617,20 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
                 rejected: false,
             },
         }
+    }
+}
+
+/// The reference `delay` later, by its jerk-exact Taylor expansion.
+fn desired_ahead<const N: usize>(d: &Desired<N>, delay: f64) -> Desired<N> {
+    let h = delay;
+    Desired {
+        position: d.position
+            + d.velocity * h
+            + d.acceleration * (h * h / 2.0)
+            + d.jerk * (h * h * h / 6.0),
+        velocity: d.velocity + d.acceleration * h + d.jerk * (h * h / 2.0),
+        acceleration: d.acceleration + d.jerk * h,
+        jerk: d.jerk,
     }
 }
 
