@@ -102,6 +102,49 @@ pub struct RunOptions {
     /// when the dip starts; errors count from then. `None`: the run starts
     /// at rest with the holding currents and every estimate at zero.
     pub lead_in: Option<f64>,
+    /// Periods from the sample to the start of its output's hold on the
+    /// plant (the realtime link's delay, docs/control.md "State prediction
+    /// across the output delay"): 0, offline and in lockstep, applies each
+    /// output at once. The controller is told nothing of it; ABSMC+NDO2's
+    /// `output_delay_periods` is its own (from `controller`).
+    pub output_delay_periods: f64,
+}
+
+/// The outputs on their way to the plant under an output delay of
+/// `(m + f)` periods: over a period the plant holds the output of `m + 1`
+/// cycles before for its first `f·T` and that of `m` cycles before for the
+/// rest (zero before the first).
+struct DelayLine {
+    whole: usize,
+    fraction: f64,
+    /// The last `whole + 2` outputs, newest first.
+    outputs: Vec<[f64; AXES]>,
+}
+
+impl DelayLine {
+    fn new(periods: f64) -> Self {
+        let whole = periods.floor() as usize;
+        Self {
+            whole,
+            fraction: periods - whole as f64,
+            outputs: vec![[0.0; AXES]; whole + 2],
+        }
+    }
+
+    /// Queues `output` (computed at `t`) and advances `plant` over the
+    /// period from `t` with what the delay lets through.
+    fn advance(&mut self, plant: &mut Plant, output: &[f64; AXES], t: f64, period: f64) {
+        self.outputs.rotate_right(1);
+        self.outputs[0] = *output;
+        let (older, newer) = (self.outputs[self.whole + 1], self.outputs[self.whole]);
+        if self.fraction > 0.0 {
+            let split = self.fraction * period;
+            plant.advance(&older, t, split);
+            plant.advance(&newer, t + split, period - split);
+        } else {
+            plant.advance(&newer, t, period);
+        }
+    }
 }
 
 /// White Gaussian noise on every axis' measured current (the ADC's input),
@@ -131,6 +174,7 @@ impl RunOptions {
             current_noise: None,
             d2_reading: D2Reading::Volts,
             lead_in: None,
+            output_delay_periods: 0.0,
         }
     }
 }
@@ -249,6 +293,10 @@ pub enum SimulateError {
     /// The current noise's standard deviation is negative or not finite.
     #[error("current noise σ = {0} A: must be a finite number ≥ 0")]
     Noise(f64),
+    /// The plant's output delay is negative, not finite or beyond
+    /// [`crate::control::gains::MAX_OUTPUT_DELAY_PERIODS`].
+    #[error("link delay {0} periods: must be a finite number from 0 to 4")]
+    OutputDelay(f64),
     /// The lead-in hold is negative or not finite.
     #[error("lead-in {0} s: must be a finite number of seconds ≥ 0")]
     LeadIn(f64),
@@ -344,6 +392,13 @@ pub fn run(
     let mut estimator = StateEstimator::<AXES>::new(options.estimator);
 
     let period = 1.0 / config.plant.control_rate_hz;
+    let delay = options.output_delay_periods;
+    if !(delay.is_finite()
+        && (0.0..=crate::control::gains::MAX_OUTPUT_DELAY_PERIODS).contains(&delay))
+    {
+        return Err(SimulateError::OutputDelay(delay));
+    }
+    let mut on_the_way = DelayLine::new(delay);
     let duration = options.duration.unwrap_or_else(|| trajectory.duration());
     if !(duration.is_finite() && duration >= period) {
         return Err(SimulateError::Duration(duration));
@@ -383,7 +438,7 @@ pub fn run(
             let (u, _, _) = controllers.step(&measured, &still, period);
             let applied = scaling.motor_volts_of_dac(&scaling.dac_counts_for_motor(&u));
             controllers.applied(&applied);
-            holding.advance(&applied, k as f64 * period, period);
+            on_the_way.advance(&mut holding, &applied, k as f64 * period, period);
         }
         plant.set_state(*holding.state());
     }
@@ -459,7 +514,7 @@ pub fn run(
                 z3: gather(&o6, &o1, |d| d.z3, |d| d.z3),
             });
         }
-        plant.advance(&applied, t, period);
+        on_the_way.advance(&mut plant, &applied, t, period);
     }
 
     Ok(RunResult {

@@ -84,6 +84,71 @@ fn case2_offline_holds_on_a_harder_plant() {
     assert_eq!(result.clamped_cycles, 0);
 }
 
+/// Case 2 under the realtime ASCII exchange's one-period output delay
+/// (`simulate --link-delay 1`) with 10 mA of current noise: ABSMC+NDO2
+/// told the delay (`output_delay_periods = 1`, the state prediction) stays
+/// within the targets (2.0e-5 m on the sliders, 2.0e-4 rad on the
+/// wheels) without clamping; not told, the wheels go unstable (measured 7.4e-2 rad, 11 102
+/// clamped cycles; docs/control.md).
+#[test]
+fn case2_offline_under_the_ascii_delay_holds_the_targets_when_predicted() {
+    let run = |predicted: f64| {
+        let mut settings = hcm_gateway::control::ControllerSettings {
+            kind: Law::AbsmcNdo2,
+            ..Default::default()
+        };
+        settings.absmc_ndo2.output_delay_periods = predicted;
+        offline(RunOptions {
+            controller: Some(settings),
+            current_noise: Some(CurrentNoise {
+                sigma: 0.01,
+                seed: 1,
+            }),
+            output_delay_periods: 1.0,
+            ..RunOptions::new(Case::Two, Law::AbsmcNdo2)
+        })
+    };
+    let predicted = run(1.0);
+    for (axis, name) in AXIS_NAMES.iter().enumerate() {
+        // The targets name the sliders and the wheels; the travel axes
+        // (measured 2.5e-5) are held to 1.5× the sliders' (3.0e-5).
+        let target = match axis {
+            0..=3 => 2.0e-5,
+            4 | 5 => 2.0e-4,
+            _ => 3.0e-5,
+        };
+        assert!(
+            predicted.rmse[axis] <= target,
+            "{name}: RMSE {:.3e} above {target:.1e} with the delay predicted",
+            predicted.rmse[axis]
+        );
+    }
+    assert_eq!(predicted.clamped_cycles, 0);
+    for bad in [-1.0, f64::NAN, 4.5] {
+        let hcm = HcmConfig::shipped();
+        let refused = simulate::run(
+            &hcm,
+            &Trajectory::shipped_for(&hcm),
+            &RunOptions {
+                output_delay_periods: bad,
+                ..RunOptions::new(Case::Two, Law::AbsmcNdo2)
+            },
+        );
+        assert!(
+            matches!(refused, Err(simulate::SimulateError::OutputDelay(_))),
+            "link delay {bad}: {:?}",
+            refused.err()
+        );
+    }
+    let blind = run(0.0);
+    assert!(
+        blind.rmse[4] > 10.0 * predicted.rmse[4],
+        "φ1 {:.3e} not predicted against {:.3e} predicted",
+        blind.rmse[4],
+        predicted.rmse[4]
+    );
+}
+
 /// `hcm-gateway paper --case 2 --controller absmc-ndo2`: the harness's
 /// sim-umac in lockstep, one servo cycle per control period, ASCII.
 #[test]

@@ -850,6 +850,7 @@ fn the_configured_estimator_bandwidth_is_the_one_simulated() {
             deviation_seed: None,
             current_noise: None,
             noise_seed: 1,
+            link_delay: 0.0,
             d2_reading: hcm_gateway::commands::simulate::D2Arg::Volts,
             lead_in: None,
             gateway_config,

@@ -305,6 +305,7 @@ fn simulate_out_writes_the_figures_beside_the_csv() {
         deviation_seed: None,
         current_noise: None,
         noise_seed: 1,
+        link_delay: 0.0,
         d2_reading: hcm_gateway::commands::simulate::D2Arg::Volts,
         lead_in: None,
         gateway_config: None,

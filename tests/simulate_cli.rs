@@ -21,6 +21,7 @@ fn args(case: CaseArg) -> SimulateArgs {
         deviation_seed: None,
         current_noise: None,
         noise_seed: 1,
+        link_delay: 0.0,
         d2_reading: D2Arg::Volts,
         lead_in: None,
         gateway_config: None,
@@ -128,6 +129,7 @@ fn bad_options_are_refused_with_a_clear_error() {
             deviation_seed: None,
             current_noise: None,
             noise_seed: 1,
+            link_delay: 0.0,
             d2_reading: D2Arg::Volts,
             lead_in: None,
             ..args(CaseArg::Two)
@@ -212,6 +214,7 @@ fn a_daemon_configurations_controller_section_is_simulated() {
         deviation_seed: None,
         current_noise: None,
         noise_seed: 1,
+        link_delay: 0.0,
         d2_reading: D2Arg::Volts,
         lead_in: None,
         ..args(CaseArg::Two)

@@ -112,6 +112,12 @@ pub struct SimulateArgs {
     /// current samples (A, e.g. 0.01), seeded by --noise-seed.
     #[arg(long, value_name = "AMPS")]
     pub current_noise: Option<f64>,
+    /// Hold each output on the plant this many periods after its sample,
+    /// as the realtime link does (0 to 4; default 0: at once, as lockstep
+    /// does). ABSMC+NDO2 predicts across its configured
+    /// `output_delay_periods` (--gateway-config), not across this.
+    #[arg(long, value_name = "PERIODS", default_value_t = 0.0)]
+    pub link_delay: f64,
     /// The current noise's seed.
     #[arg(long, value_name = "SEED", default_value_t = 1)]
     pub noise_seed: u64,
@@ -213,6 +219,7 @@ pub fn execute(args: &SimulateArgs) -> Result<String, SimulateError> {
                 sigma,
                 seed: args.noise_seed,
             }),
+            output_delay_periods: args.link_delay,
             d2_reading: args.d2_reading.into(),
             lead_in: args.lead_in,
             ..RunOptions::new(case, law)
