@@ -399,6 +399,8 @@ pub fn run(
         return Err(SimulateError::OutputDelay(delay));
     }
     let mut on_the_way = DelayLine::new(delay);
+    // Offline the link is the replayed delay.
+    controllers.set_link_output_delay(delay)?;
     let duration = options.duration.unwrap_or_else(|| trajectory.duration());
     if !(duration.is_finite() && duration >= period) {
         return Err(SimulateError::Duration(duration));

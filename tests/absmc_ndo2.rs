@@ -97,7 +97,8 @@ fn case2_offline_under_the_ascii_delay_holds_the_targets_when_predicted() {
             kind: Law::AbsmcNdo2,
             ..Default::default()
         };
-        settings.absmc_ndo2.output_delay_periods = predicted;
+        settings.absmc_ndo2.output_delay_periods =
+            hcm_gateway::control::OutputDelay::Periods(predicted);
         offline(RunOptions {
             controller: Some(settings),
             current_noise: Some(CurrentNoise {

@@ -919,7 +919,10 @@ fn absmc_ndo2_is_configured_and_its_errors_name_the_key() {
             "p3 = [150.0, 150.0, 150.0, 150.0, 120.0, 120.0]\n\n# Issue 15's",
             "p3 = [150.0, 150.0, 150.0, 150.0, 120.0, 0.0]\n\n# Issue 15's",
         )
-        .replace("output_delay_periods = 0.0", "output_delay_periods = -1.0");
+        .replace(
+            "output_delay_periods = \"link\"",
+            "output_delay_periods = -1.0",
+        );
     let e = error_of(&bad);
     assert!(
         e.contains(
@@ -927,14 +930,43 @@ fn absmc_ndo2_is_configured_and_its_errors_name_the_key() {
         ),
         "{e}"
     );
-    let e = error_of(&text.replace("output_delay_periods = 0.0", "output_delay_periods = -1.0"));
+    let e = error_of(&text.replace(
+        "output_delay_periods = \"link\"",
+        "output_delay_periods = -1.0",
+    ));
     assert!(
         e.contains(
             "key `controller.absmc_ndo2.output_delay_periods`: must be a finite number ≥ 0, got -1"
         ),
         "{e}"
     );
-    let e = error_of(&text.replace("output_delay_periods = 0.0", "output_delay = 0.0"));
+    // The shipped "link", a number, and a word that is neither.
+    assert_eq!(
+        c.controller.absmc_ndo2.output_delay_periods,
+        hcm_gateway::control::OutputDelay::Link
+    );
+    let one = text.replace(
+        "output_delay_periods = \"link\"",
+        "output_delay_periods = 1",
+    );
+    assert_eq!(
+        Config::parse(&one, Path::new("t.toml"))
+            .unwrap()
+            .controller
+            .absmc_ndo2
+            .output_delay_periods,
+        hcm_gateway::control::OutputDelay::Periods(1.0)
+    );
+    let e = error_of(&text.replace(
+        "output_delay_periods = \"link\"",
+        "output_delay_periods = \"auto\"",
+    ));
+    assert!(
+        e.contains("controller.absmc_ndo2.output_delay_periods")
+            && e.contains("\"link\" or a number"),
+        "{e}"
+    );
+    let e = error_of(&text.replace("output_delay_periods = \"link\"", "output_delay = \"link\""));
     assert!(e.contains("controller.absmc_ndo2"), "{e}");
     assert!(e.contains("unknown field `output_delay`"), "{e}");
 }

@@ -97,13 +97,12 @@ async fn approach() {
     let period = config.period().as_secs_f64();
     let planned = Approach::plan([0.0; AXES], start, &limits, period).duration();
     assert!(planned > 1.0, "a {planned} s approach");
-    let controller =
-        MechanismController::new(&config.controller, &hcm, config.estimator()).unwrap();
+    let controller = MechanismController::configured(&config).unwrap();
     let gateway = Gateway::start_with(
         &config,
         Box::new(controller),
         vec![Box::new(dip)],
-        MechanismController::factory(hcm, config.estimator()),
+        MechanismController::configured_factory(&config),
         GatewayOptions {
             record_capacity: Some(1 << 15),
             // Simulated time stands still until `approach` (idle and

@@ -118,7 +118,7 @@ async fn socket_is_created_with_mode_0660_and_every_method_works() {
     );
     let ndo2 = c.ok("gains.get", json!({})).await;
     assert_eq!(ndo2["controller"], "absmc-ndo2");
-    assert_eq!(ndo2["gains"]["output_delay_periods"], 0.0);
+    assert_eq!(ndo2["gains"]["output_delay_periods"], "link");
     let mut bad = ndo2["gains"].clone();
     bad["output_delay_periods"] = json!(-1.0);
     let (code, msg) = c

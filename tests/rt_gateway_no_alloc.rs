@@ -47,8 +47,7 @@ fn gateway_cycles_allocate_nothing(mode: CyclicMode) {
     config.trajectories.clear();
 
     let hcm = hcm_model::HcmConfig::shipped();
-    let controller =
-        MechanismController::new(&config.controller, &hcm, config.estimator()).unwrap();
+    let controller = MechanismController::configured(&config).unwrap();
     let pacing = Pacing::Lockstep {
         period: config.period(),
     };

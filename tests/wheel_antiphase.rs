@@ -317,7 +317,8 @@ fn absmc_ndo2_keeps_the_nyquist_loop_gain_below_one_at_500_hz() {
             kind: hcm_gateway::control::Law::AbsmcNdo2,
             ..ControllerSettings::default()
         };
-        settings.absmc_ndo2.output_delay_periods = predicted as f64;
+        settings.absmc_ndo2.output_delay_periods =
+            hcm_gateway::control::OutputDelay::Periods(predicted as f64);
         nyquist_gain_of(500.0, EstimatorConfig::default(), &settings, delay)
     };
     let (lockstep, delayed, uncompensated) = (ndo2(0, 0), ndo2(1, 1), ndo2(0, 1));
@@ -505,7 +506,7 @@ fn absmc_ndo2_predicting_the_ascii_output_delay_holds_the_wheels() {
         kind: hcm_gateway::control::Law::AbsmcNdo2,
         ..ControllerSettings::default()
     };
-    settings.absmc_ndo2.output_delay_periods = 1.0;
+    settings.absmc_ndo2.output_delay_periods = hcm_gateway::control::OutputDelay::Periods(1.0);
     let twist = 2e-3;
     for (rate, miss_every) in [(500.0, None), (1000.0, None), (1000.0, Some(97))] {
         let run = hold_with_twist_using(

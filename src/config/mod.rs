@@ -564,6 +564,12 @@ impl Config {
         self.rt.period()
     }
 
+    /// The link's output delay in periods for this cyclic mode and timing
+    /// (`link::output_delay_periods`).
+    pub fn link_output_delay(&self) -> f64 {
+        crate::link::mode::output_delay_periods(self.umac.cyclic_mode, self.rt.timing)
+    }
+
     /// The estimator the daemon runs: `[estimator]`'s bandwidth, or the
     /// default.
     pub fn estimator(&self) -> EstimatorConfig {

@@ -100,6 +100,16 @@ impl AxisControllers {
         Self::from_settings(&settings, hcm, travel, voltage_limit)
     }
 
+    /// Tells every controller the link's output delay (periods), what
+    /// ABSMC+NDO2's `output_delay_periods = "link"` stands for.
+    pub fn set_link_output_delay(&mut self, periods: f64) -> Result<(), GainError> {
+        self.hcm.set_link_output_delay(periods)?;
+        for travel in &mut self.travel {
+            travel.set_link_output_delay(periods)?;
+        }
+        Ok(())
+    }
+
     /// Steps all three controllers; returns the eight voltages and outputs.
     pub fn step(
         &mut self,

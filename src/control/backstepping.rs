@@ -78,6 +78,8 @@ pub struct BacksteppingController<D, const N: usize> {
     filter: Option<(Vector<N>, Vector<N>)>,
     spring_at_desired: [bool; N],
     observer_gain: ObserverGain,
+    /// The link's output delay (periods), for `output_delay_periods = "link"`.
+    link_output_delay: f64,
 }
 
 impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
@@ -99,6 +101,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
             filter: None,
             spring_at_desired: [false; N],
             observer_gain: ObserverGain::Fixed,
+            link_output_delay: 0.0,
         };
         controller.install_gains();
         controller.reset();
@@ -159,9 +162,25 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
     /// ABSMC+NDO2's output delay in periods (zero for the other laws).
     fn output_delay_periods(&self) -> f64 {
         match &self.config.gains {
-            ControllerGains::AbsmcNdo2(g) => g.output_delay_periods,
+            ControllerGains::AbsmcNdo2(g) => g.output_delay_periods.periods(self.link_output_delay),
             _ => 0.0,
         }
+    }
+
+    /// Tells the controller the link's output delay (periods: what
+    /// `output_delay_periods = "link"` stands for; 0 until told, as
+    /// offline). Negative, non-finite or longer than
+    /// [`MAX_OUTPUT_DELAY_PERIODS`] is refused.
+    pub fn set_link_output_delay(&mut self, periods: f64) -> Result<(), GainError> {
+        if !(periods.is_finite() && (0.0..=MAX_OUTPUT_DELAY_PERIODS).contains(&periods)) {
+            return Err(GainError::AboveMaximum {
+                field: "link output delay",
+                value: periods,
+                max: MAX_OUTPUT_DELAY_PERIODS,
+            });
+        }
+        self.link_output_delay = periods;
+        Ok(())
     }
 
     /// Replaces the gains (e.g. `gains.set` from the operator socket) and the
@@ -637,7 +656,7 @@ fn desired_ahead<const N: usize>(d: &Desired<N>, delay: f64) -> Desired<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::gains::{paper_hcm, single_joint, Law};
+    use crate::control::gains::{paper_hcm, single_joint, Law, OutputDelay};
     use crate::control::PerJoint;
     use hcm_model::MotorSet;
 
@@ -802,7 +821,7 @@ mod tests {
                 p2: two(&g.observer.p2),
                 p3: two(&g.observer.p3),
             },
-            output_delay_periods: 0.0,
+            output_delay_periods: OutputDelay::Periods(0.0),
             options,
         });
         BacksteppingController::new(

@@ -336,11 +336,12 @@ pub struct AbsmcNdo2Gains<const N: usize> {
     /// The observer's bandwidths (each channel's double pole).
     pub observer: NdoGains<N>,
     /// Control periods between the sample and the start of the hold of the
-    /// voltage computed from it (0 when the output goes out in the same
-    /// cycle; 1 for the realtime ASCII exchange): the estimates are
-    /// predicted across it.
+    /// voltage computed from it: `"link"` (the default) for what the link
+    /// reports (1 for the realtime ASCII exchange, 0 for dpram and in
+    /// lockstep; `link::output_delay_periods`), or a number. The state and
+    /// the estimates are predicted across it.
     #[serde(default)]
-    pub output_delay_periods: f64,
+    pub output_delay_periods: OutputDelay,
     /// The options of issue 15 (defaults: the measured best, docs/results.md).
     #[serde(default)]
     pub options: Ndo2Options,
@@ -351,15 +352,75 @@ impl<const N: usize> AbsmcNdo2Gains<N> {
     pub fn validate(&self) -> Result<(), GainError> {
         self.sliding.validate()?;
         self.observer.validate()?;
-        check_non_negative("output_delay_periods", self.output_delay_periods)?;
-        if self.output_delay_periods > MAX_OUTPUT_DELAY_PERIODS {
-            return Err(GainError::AboveMaximum {
-                field: "output_delay_periods",
-                value: self.output_delay_periods,
-                max: MAX_OUTPUT_DELAY_PERIODS,
-            });
+        if let OutputDelay::Periods(periods) = self.output_delay_periods {
+            check_non_negative("output_delay_periods", periods)?;
+            if periods > MAX_OUTPUT_DELAY_PERIODS {
+                return Err(GainError::AboveMaximum {
+                    field: "output_delay_periods",
+                    value: periods,
+                    max: MAX_OUTPUT_DELAY_PERIODS,
+                });
+            }
         }
         self.options.validate()
+    }
+}
+
+/// ABSMC+NDO2's output delay: the link's, or a number of periods. In the
+/// configuration and the JSON of `gains.*`, `"link"` or a number.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum OutputDelay {
+    /// What the link reports (the controller is told it when built).
+    #[default]
+    Link,
+    /// This many control periods.
+    Periods(f64),
+}
+
+impl OutputDelay {
+    /// The delay in periods, `link` standing for the link's.
+    pub fn periods(self, link: f64) -> f64 {
+        match self {
+            Self::Link => link,
+            Self::Periods(periods) => periods,
+        }
+    }
+}
+
+impl Serialize for OutputDelay {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Link => serializer.serialize_str("link"),
+            Self::Periods(periods) => serializer.serialize_f64(*periods),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for OutputDelay {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct DelayVisitor;
+        impl Visitor<'_> for DelayVisitor {
+            type Value = OutputDelay;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("\"link\" or a number of periods")
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<OutputDelay, E> {
+                match v {
+                    "link" => Ok(OutputDelay::Link),
+                    other => Err(E::invalid_value(de::Unexpected::Str(other), &self)),
+                }
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<OutputDelay, E> {
+                Ok(OutputDelay::Periods(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<OutputDelay, E> {
+                Ok(OutputDelay::Periods(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<OutputDelay, E> {
+                Ok(OutputDelay::Periods(v as f64))
+            }
+        }
+        deserializer.deserialize_any(DelayVisitor)
     }
 }
 
@@ -745,7 +806,7 @@ pub fn absmc_ndo2_default() -> AbsmcNdo2Gains<6> {
             p2: hcm(150.0, 100.0),
             p3: ndo_paper().p3,
         },
-        output_delay_periods: 0.0,
+        output_delay_periods: OutputDelay::Link,
         options: Ndo2Options::default(),
     }
 }
@@ -909,10 +970,22 @@ mod tests {
         assert_eq!(Law::AbsmcNdo2.table(), "absmc_ndo2");
         let text = serde_json::to_string(&paper_hcm(Law::AbsmcNdo2)).unwrap();
         assert!(text.contains("\"law\":\"absmc-ndo2\""), "{text}");
-        assert!(text.contains("\"output_delay_periods\":0.0"), "{text}");
+        assert!(text.contains("\"output_delay_periods\":\"link\""), "{text}");
         let mut g = absmc_ndo2_default();
-        g.output_delay_periods = f64::NAN;
+        g.output_delay_periods = OutputDelay::Periods(f64::NAN);
         assert_eq!(g.validate().unwrap_err().key(), "output_delay_periods");
+        for (json, delay) in [
+            ("\"link\"", OutputDelay::Link),
+            ("1", OutputDelay::Periods(1.0)),
+            ("0.25", OutputDelay::Periods(0.25)),
+        ] {
+            assert_eq!(serde_json::from_str::<OutputDelay>(json).unwrap(), delay);
+        }
+        let wrong = serde_json::from_str::<OutputDelay>("\"auto\"").unwrap_err();
+        assert!(
+            wrong.to_string().contains("\"link\" or a number"),
+            "{wrong}"
+        );
     }
 
     /// The Nyquist pass: on by default for ABSMC+NDO2, off in the paper's

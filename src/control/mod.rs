@@ -25,7 +25,7 @@ pub use estimator::{EstimatorConfig, StateEstimator};
 pub use gains::{
     AbsmcNdo2Gains, AbsmcNdoGains, Adaptation, AlphaDot, BcGains, ControllerConfig,
     ControllerGains, GainError, Law, Matched, Ndo2Options, NdoGains, NyquistPass, ObserverGain,
-    PerJoint, ResistiveTerm, SlidingGains, Switching, SwitchingGain,
+    OutputDelay, PerJoint, ResistiveTerm, SlidingGains, Switching, SwitchingGain,
 };
 pub use limits::GainLimits;
 pub use ndo::Ndo;

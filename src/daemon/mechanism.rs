@@ -10,6 +10,7 @@ use hcm_model::{DesiredState, HcmConfig, HcmDynamics, Scaling, TravelAxis, Vecto
 use super::core::ControllerFactory;
 use super::cycle::{LoopController, Measured, Reference, Trajectory};
 use super::record::Estimates;
+use crate::config::Config;
 use crate::control::{
     AxisControllers, Controller, ControllerSettings, EstimatorConfig, GainError, StateEstimator,
 };
@@ -28,14 +29,17 @@ pub struct MechanismController {
 impl MechanismController {
     /// The selected controller with its configured gains and options on the
     /// nominal model of `hcm`; the travel axes take the first slider's gains.
-    /// `estimator` is the daemon's (`Config::estimator`).
+    /// `estimator` is the daemon's (`Config::estimator`); `link_delay` the
+    /// link's output delay in periods (`Config::link_output_delay`), what
+    /// ABSMC+NDO2's `output_delay_periods = "link"` stands for.
     pub fn new(
         settings: &ControllerSettings,
         hcm: &HcmConfig,
         estimator: EstimatorConfig,
+        link_delay: f64,
     ) -> Result<Self, GainError> {
         estimator.validate()?;
-        let controllers = AxisControllers::from_settings(
+        let mut controllers = AxisControllers::from_settings(
             settings,
             HcmDynamics::from_config(hcm),
             [
@@ -44,6 +48,7 @@ impl MechanismController {
             ],
             hcm.drive.voltage_limit,
         )?;
+        controllers.set_link_output_delay(link_delay)?;
         Ok(Self {
             controllers,
             estimator: StateEstimator::new(estimator),
@@ -54,11 +59,36 @@ impl MechanismController {
 }
 
 impl MechanismController {
+    /// The controller `config` describes: its `[controller]` on its
+    /// mechanism, with its estimator and its link's output delay.
+    pub fn configured(config: &Config) -> Result<Self, GainError> {
+        Self::new(
+            &config.controller,
+            config.mechanism(),
+            config.estimator(),
+            config.link_output_delay(),
+        )
+    }
+
+    /// [`MechanismController::factory`] for `config`'s mechanism, estimator
+    /// and link delay.
+    pub fn configured_factory(config: &Config) -> ControllerFactory {
+        Self::factory(
+            config.mechanism().clone(),
+            config.estimator(),
+            config.link_output_delay(),
+        )
+    }
+
     /// Builds the controller again for `controller.set` / `gains.set`, on
-    /// the same mechanism with the same estimator.
-    pub fn factory(hcm: HcmConfig, estimator: EstimatorConfig) -> ControllerFactory {
+    /// the same mechanism, estimator and link delay.
+    pub fn factory(
+        hcm: HcmConfig,
+        estimator: EstimatorConfig,
+        link_delay: f64,
+    ) -> ControllerFactory {
         Box::new(move |settings| {
-            MechanismController::new(settings, &hcm, estimator)
+            MechanismController::new(settings, &hcm, estimator, link_delay)
                 .map(|c| Box::new(c) as Box<dyn LoopController>)
                 .map_err(|e| e.to_string())
         })

@@ -98,9 +98,9 @@ fn start_and_serve(args: RunArgs) -> Result<(), RunError> {
             .map_err(|e| RunError::Model(format!("trajectory {name}: {e}")))?;
         trajectories.push(Box::new(ModelTrajectory(t)));
     }
-    let controller = MechanismController::new(&config.controller, &hcm, config.estimator())
+    let controller = MechanismController::configured(&config)
         .map_err(|e| RunError::Controller(e.to_string()))?;
-    let factory = MechanismController::factory(hcm, config.estimator());
+    let factory = MechanismController::configured_factory(&config);
     let gateway = Gateway::start(&config, Box::new(controller), trajectories, factory)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()

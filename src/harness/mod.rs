@@ -171,7 +171,8 @@ impl SimSession {
         }
         config.controller.kind = options.controller;
         if let Some(periods) = options.output_delay_periods {
-            config.controller.absmc_ndo2.output_delay_periods = periods;
+            config.controller.absmc_ndo2.output_delay_periods =
+                crate::control::OutputDelay::Periods(periods);
         }
         if options.estimator_bandwidth.is_some() {
             config.estimator.bandwidth = options.estimator_bandwidth;
@@ -245,10 +246,10 @@ impl SimSession {
         // As `run` builds them: the configured law and gains, and a factory
         // for `controller.set` / `gains.set`.
         let controller: Box<dyn LoopController> = Box::new(
-            MechanismController::new(&config.controller, &hcm, config.estimator())
+            MechanismController::configured(&config)
                 .map_err(|e| SessionError::Controller(e.to_string()))?,
         );
-        let factory = MechanismController::factory(hcm, config.estimator());
+        let factory = MechanismController::configured_factory(&config);
         let gateway_options = GatewayOptions {
             // 16 s of cycles at 1 kHz: the recorder drains every 2 ms.
             record_capacity: options.record.then_some(1 << 14),

@@ -10,7 +10,23 @@ use super::cyclic::{AsciiCycle, CycleOutcome, LinkOutputs, RawProgress};
 use super::dpram::DpramCycle;
 use super::setup::Session;
 use super::LinkError;
-use crate::config::CyclicMode;
+use crate::config::{CyclicMode, Timing};
+
+/// Control periods from a sample to the start of the hold of the output
+/// computed from it, as the exchange of `mode` under `timing` delivers it:
+/// the realtime ASCII exchange sends a cycle's outputs with the next
+/// cycle's request (one period, plus the request's transit and the UMAC's
+/// next servo tick), dpram posts them in the cycle's own write step (the
+/// `SETMEM`'s transit and the PLC's next scan: a fraction of a period,
+/// left uncompensated, docs/control.md "State prediction across the output
+/// delay"), and in lockstep the plant is stepped with them before the next
+/// sample. Measured against sim-umac; unverified on a real UMAC.
+pub fn output_delay_periods(mode: CyclicMode, timing: Timing) -> f64 {
+    match (timing, mode) {
+        (Timing::Lockstep, _) | (Timing::Realtime, CyclicMode::Dpram) => 0.0,
+        (Timing::Realtime, CyclicMode::Ascii) => 1.0,
+    }
+}
 
 /// A set-up link's cyclic exchange.
 // Always boxed (built by the supervisor, handed over through a ring): the
