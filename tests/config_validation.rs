@@ -26,6 +26,24 @@ fn mechanism_with(from: &str, to: &str) -> String {
     machine
 }
 
+/// The controllers `settings` build on the shipped mechanism's nominal
+/// models, as the daemon builds them.
+fn shipped_controllers(
+    settings: &hcm_gateway::control::ControllerSettings,
+) -> hcm_gateway::control::AxisControllers {
+    let hcm = hcm_model::HcmConfig::shipped();
+    hcm_gateway::control::AxisControllers::from_settings(
+        settings,
+        hcm_model::HcmDynamics::from_config(&hcm),
+        [
+            hcm_model::TravelAxis::from_config(&hcm, 0),
+            hcm_model::TravelAxis::from_config(&hcm, 1),
+        ],
+        hcm.drive.voltage_limit,
+    )
+    .unwrap()
+}
+
 /// Parses `text` and returns the error message, which must exist.
 fn error_of(text: &str) -> String {
     match Config::parse(text, Path::new("test.toml")) {
@@ -359,12 +377,18 @@ fn check_config_with_dip(edit: impl FnOnce(String) -> String) -> (String, PathBu
     (dip, file, err)
 }
 
-/// Whether `err` has a line at `file`'s line of `needle` naming `key`.
-fn reported_at(err: &str, dip: &str, file: &Path, needle: &str, key: &str) -> bool {
-    let (line, _) = line_column(dip, needle);
-    let at = format!("{}:{line}:", file.display());
-    err.lines()
-        .any(|l| l.contains(&at) && l.contains(&format!("key `{key}`")))
+/// `err` has, for each (needle, key), a line at `file`'s line of the
+/// needle in `dip` naming the key.
+fn assert_reported(err: &str, dip: &str, file: &Path, expected: &[(&str, &str)]) {
+    for (needle, key) in expected {
+        let (line, _) = line_column(dip, needle);
+        let at = format!("{}:{line}:", file.display());
+        assert!(
+            err.lines()
+                .any(|l| l.contains(&at) && l.contains(&format!("key `{key}`"))),
+            "{key} at {needle} (line {line}) not in {err}"
+        );
+    }
 }
 
 /// `check-config` reads every trajectory file the configuration names, as
@@ -377,16 +401,16 @@ fn check_config_reports_every_trajectory_error_with_its_position() {
             .replacen("coordinate = \"travel\"", "coordinate = \"sideways\"", 1)
     });
     assert!(err.contains("key `trajectories.dip`"), "{err}");
-    for (needle, key) in [
-        ("\"long\"", "duration"),
-        ("extra = 1", "start.extra"),
-        ("\"sideways\"", "move[0].coordinate"),
-    ] {
-        assert!(
-            reported_at(&err, &dip, &file, needle, key),
-            "{key} at {needle} not in {err}"
-        );
-    }
+    assert_reported(
+        &err,
+        &dip,
+        &file,
+        &[
+            ("\"long\"", "duration"),
+            ("extra = 1", "start.extra"),
+            ("\"sideways\"", "move[0].coordinate"),
+        ],
+    );
 }
 
 /// `check-config` lists every broken rule of a trajectory (after its schema
@@ -398,22 +422,22 @@ fn check_config_reports_every_broken_trajectory_rule_with_its_position() {
         dip.replacen("end = 20.0\nto = 0.8", "end = 30.0\nto = 0.8", 1)
             .replacen("start = 16.0", "start = 5.0", 1)
     });
-    for (needle, key) in [
-        ("end = 30.0", "move[0].end"),
-        ("start = 5.0", "move[3].start"),
-    ] {
-        assert!(
-            reported_at(&err, &dip, &file, needle, key),
-            "{key} at {needle} not in {err}"
-        );
-    }
+    assert_reported(
+        &err,
+        &dip,
+        &file,
+        &[
+            ("end = 30.0", "move[0].end"),
+            ("start = 5.0", "move[3].start"),
+        ],
+    );
 }
 
 /// The control options `simulate` exposes are settable under [controller],
 /// validated with the key named, and reach the controllers the daemon builds.
 #[test]
 fn controller_options_are_configured_validated_and_applied() {
-    use hcm_gateway::control::{Adaptation, AlphaDot, AxisControllers, ResistiveTerm, Switching};
+    use hcm_gateway::control::{Adaptation, AlphaDot, ResistiveTerm, Switching};
     let text = shipped_text()
         .replace("kind = \"absmc-ndo\"", "kind = \"absmc\"")
         .replace("resistive_term = \"damped\"", "resistive_term = \"paper\"")
@@ -427,17 +451,7 @@ fn controller_options_are_configured_validated_and_applied() {
         );
     let c = Config::parse(&text, Path::new("t.toml")).unwrap();
     assert_eq!(c.controller.kind, ControllerKind::Absmc);
-    let hcm = hcm_model::HcmConfig::shipped();
-    let built = AxisControllers::from_settings(
-        &c.controller,
-        hcm_model::HcmDynamics::from_config(&hcm),
-        [
-            hcm_model::TravelAxis::from_config(&hcm, 0),
-            hcm_model::TravelAxis::from_config(&hcm, 1),
-        ],
-        hcm.drive.voltage_limit,
-    )
-    .unwrap();
+    let built = shipped_controllers(&c.controller);
     let config = built.hcm.config();
     assert_eq!(config.resistive_term, ResistiveTerm::Paper);
     assert!(matches!(config.alpha_dot, AlphaDot::CommandFilter { .. }));
@@ -894,23 +908,12 @@ fn gain_limits_must_admit_the_configured_gains() {
 /// `[controller.absmc_ndo2]`, and broken ones are named with their key.
 #[test]
 fn absmc_ndo2_is_configured_and_its_errors_name_the_key() {
-    use hcm_gateway::control::AxisControllers;
     let text = shipped_text().replace("kind = \"absmc-ndo\"", "kind = \"absmc-ndo2\"");
     let c = Config::parse(&text, Path::new("t.toml")).unwrap();
     assert_eq!(c.controller.kind, ControllerKind::AbsmcNdo2);
     assert_eq!(c.controller.absmc_ndo2.observer.p2.0[0], 150.0);
     assert_eq!(c.controller.absmc_ndo2.observer.p3.0[4], 120.0);
-    let hcm = hcm_model::HcmConfig::shipped();
-    let built = AxisControllers::from_settings(
-        &c.controller,
-        hcm_model::HcmDynamics::from_config(&hcm),
-        [
-            hcm_model::TravelAxis::from_config(&hcm, 0),
-            hcm_model::TravelAxis::from_config(&hcm, 1),
-        ],
-        hcm.drive.voltage_limit,
-    )
-    .unwrap();
+    let built = shipped_controllers(&c.controller);
     assert_eq!(built.hcm.config().gains.name(), "absmc-ndo2");
     assert_eq!(built.travel[0].config().gains.name(), "absmc-ndo2");
 
