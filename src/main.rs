@@ -148,14 +148,8 @@ fn check_config(file: &std::path::Path) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let mut ok = true;
-    for (name, path) in &config.trajectories {
-        if let Err(e) = hcm_model::Trajectory::from_file(path, config.mechanism()) {
-            eprintln!("trajectory `{name}` (key `trajectories.{name}`): {e}");
-            ok = false;
-        }
-    }
-    if !ok {
+    if let Err(errors) = hcm_gateway::daemon::run::load_trajectories(&config) {
+        eprintln!("{errors}");
         return ExitCode::FAILURE;
     }
     println!("{}: OK", file.display());

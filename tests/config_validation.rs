@@ -433,6 +433,62 @@ fn check_config_reports_every_broken_trajectory_rule_with_its_position() {
     );
 }
 
+/// Two broken trajectory files: `run` (before any UMAC traffic) and
+/// `check-config` both list each file's errors, not only the first file's.
+#[test]
+fn run_and_check_config_report_every_broken_trajectory_file() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path();
+    std::fs::copy(root.join("hcm.toml"), dir.join("hcm.toml")).unwrap();
+    let config = std::fs::read_to_string(root.join("hcm-gateway.toml"))
+        .unwrap()
+        .replace(
+            "dip = \"trajectory-dip.toml\"",
+            "dip = \"trajectory-dip.toml\"\nback = \"back.toml\"",
+        );
+    std::fs::write(dir.join("hcm-gateway.toml"), config).unwrap();
+    let dip = std::fs::read_to_string(root.join("trajectory-dip.toml")).unwrap();
+    std::fs::write(
+        dir.join("trajectory-dip.toml"),
+        dip.replacen("start = 16.0", "start = 5.0", 1),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("back.toml"),
+        dip.replacen("duration = 22.0", "duration = -1.0", 1),
+    )
+    .unwrap();
+    let socket = dir.join("gw.sock");
+    for args in [
+        vec!["check-config".into(), dir.join("hcm-gateway.toml")],
+        vec![
+            "run".into(),
+            "--config".into(),
+            dir.join("hcm-gateway.toml"),
+            "--umac".into(),
+            "127.0.0.1:9".into(),
+            "--socket".into(),
+            socket.clone(),
+        ],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_hcm-gateway"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&out.stderr);
+        for needle in [
+            "trajectory `dip` (key `trajectories.dip`)",
+            "key `move[3].start`",
+            "trajectory `back` (key `trajectories.back`)",
+            "key `duration`",
+        ] {
+            assert!(err.contains(needle), "{args:?}: {needle} not in {err}");
+        }
+    }
+}
+
 /// The control options `simulate` exposes are settable under [controller],
 /// validated with the key named, and reach the controllers the daemon builds.
 #[test]

@@ -45,8 +45,9 @@ pub struct RunArgs {
 pub enum RunError {
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
-    #[error("mechanism model: {0}")]
-    Model(String),
+    /// One or more trajectory files failed to load: every one's errors.
+    #[error("{0}")]
+    Trajectories(String),
     #[error("controller: {0}")]
     Controller(String),
     #[error(transparent)]
@@ -86,18 +87,38 @@ fn load(args: &RunArgs) -> Result<Config, RunError> {
     Ok(config)
 }
 
+/// Every trajectory file `[trajectories]` names, read for the configured
+/// mechanism in the table's order; on failure every failing file's errors,
+/// one block per file (`trajectory `NAME` (key `trajectories.NAME`): …`),
+/// so `run` and `check-config` report them all at once.
+pub fn load_trajectories(config: &Config) -> Result<Vec<hcm_model::Trajectory>, String> {
+    let mut loaded = Vec::new();
+    let mut errors = Vec::new();
+    for (name, file) in &config.trajectories {
+        match hcm_model::Trajectory::from_file(file, config.mechanism()) {
+            Ok(t) => loaded.push(t),
+            Err(e) => errors.push(format!(
+                "trajectory `{name}` (key `trajectories.{name}`): {e}"
+            )),
+        }
+    }
+    if errors.is_empty() {
+        Ok(loaded)
+    } else {
+        Err(errors.join("\n"))
+    }
+}
+
 fn start_and_serve(args: RunArgs) -> Result<(), RunError> {
     let config = load(&args)?;
     // Before any UMAC traffic: one daemon per UMAC and per socket. Held
     // until the process ends.
     let _locks = super::lock::lock(&config.operator.socket_path, &config.umac.address)?;
-    let hcm = config.mechanism().clone();
-    let mut trajectories: Vec<Box<dyn Trajectory>> = Vec::new();
-    for (name, file) in &config.trajectories {
-        let t = hcm_model::Trajectory::from_file(file, &hcm)
-            .map_err(|e| RunError::Model(format!("trajectory {name}: {e}")))?;
-        trajectories.push(Box::new(ModelTrajectory(t)));
-    }
+    let trajectories: Vec<Box<dyn Trajectory>> = load_trajectories(&config)
+        .map_err(RunError::Trajectories)?
+        .into_iter()
+        .map(|t| Box::new(ModelTrajectory(t)) as Box<dyn Trajectory>)
+        .collect();
     let controller = MechanismController::configured(&config)
         .map_err(|e| RunError::Controller(e.to_string()))?;
     let factory = MechanismController::configured_factory(&config);
