@@ -112,18 +112,26 @@ fn hcm_and_travel_controllers_allocate_nothing() {
             ResistiveTerm::default(),
         )
         .unwrap();
-        let mut estimator = StateEstimator::<8>::new(EstimatorConfig::default());
         let samples: Vec<_> = (0..100)
             .map(|k| trajectory.eval(6.0 + k as f64 * 1e-3))
             .collect();
-        let allocations = counting_alloc::allocations_in(|| {
-            for desired in &samples {
-                let measured = estimator.update(&desired.q, &Vector::<8>::repeat(0.3), 1e-3);
-                let (u, _, _) = all.step(&measured, desired, 1e-3);
-                all.applied(&u);
-            }
-        });
-        assert_eq!(allocations, 0, "{law:?} eight axes");
+        // Without a link delay, and with one that ABSMC+NDO2 predicts the
+        // state across (its shipped `output_delay_periods = "link"`).
+        for link_delay in [0.0, 1.25] {
+            all.set_link_output_delay(link_delay).unwrap();
+            let mut estimator = StateEstimator::<8>::new(EstimatorConfig::default());
+            let allocations = counting_alloc::allocations_in(|| {
+                for desired in &samples {
+                    let measured = estimator.update(&desired.q, &Vector::<8>::repeat(0.3), 1e-3);
+                    let (u, _, _) = all.step(&measured, desired, 1e-3);
+                    all.applied(&u);
+                }
+            });
+            assert_eq!(
+                allocations, 0,
+                "{law:?} eight axes, link delay {link_delay}"
+            );
+        }
     }
 }
 
