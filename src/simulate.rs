@@ -393,11 +393,8 @@ pub fn run(
 
     let period = 1.0 / config.plant.control_rate_hz;
     let delay = options.output_delay_periods;
-    if !(delay.is_finite()
-        && (0.0..=crate::control::gains::MAX_OUTPUT_DELAY_PERIODS).contains(&delay))
-    {
-        return Err(SimulateError::OutputDelay(delay));
-    }
+    crate::control::gains::check_output_delay("link delay", delay)
+        .map_err(|_| SimulateError::OutputDelay(delay))?;
     let mut on_the_way = DelayLine::new(delay);
     // Offline the link is the replayed delay.
     controllers.set_link_output_delay(delay)?;

@@ -30,8 +30,8 @@
 use hcm_model::{JointDynamics, Matrix, Vector};
 
 use super::gains::{
-    AbsmcNdo2Gains, AbsmcNdoGains, AlphaDot, ControllerConfig, ControllerGains, GainError, Matched,
-    Ndo2Options, ObserverGain, ResistiveTerm, SlidingGains, SwitchingGain,
+    check_output_delay, AbsmcNdo2Gains, AbsmcNdoGains, AlphaDot, ControllerConfig, ControllerGains,
+    GainError, Matched, Ndo2Options, ObserverGain, ResistiveTerm, SlidingGains, SwitchingGain,
     MAX_OUTPUT_DELAY_PERIODS,
 };
 use super::ndo::{Ndo, NdoSample};
@@ -172,13 +172,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
     /// offline). Negative, non-finite or longer than
     /// [`MAX_OUTPUT_DELAY_PERIODS`] is refused.
     pub fn set_link_output_delay(&mut self, periods: f64) -> Result<(), GainError> {
-        if !(periods.is_finite() && (0.0..=MAX_OUTPUT_DELAY_PERIODS).contains(&periods)) {
-            return Err(GainError::AboveMaximum {
-                field: "link output delay",
-                value: periods,
-                max: MAX_OUTPUT_DELAY_PERIODS,
-            });
-        }
+        check_output_delay("link output delay", periods)?;
         self.link_output_delay = periods;
         Ok(())
     }
@@ -391,19 +385,16 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
     /// now. Per hold the current follows its first-order response at the
     /// sampled speed, and the speed and position the mean torque of it (the
     /// model evaluated once, at the sample).
-    #[allow(clippy::too_many_arguments)]
     fn predicted_state(
         &self,
         at: &ModelAt<N>,
-        q: &Vector<N>,
-        v: &Vector<N>,
-        i: &Vector<N>,
+        measured: &Measurement<N>,
         d1_force: &Vector<N>,
         d2_volts: &Vector<N>,
         delay: f64,
         period: f64,
     ) -> (Vector<N>, Vector<N>, Vector<N>) {
-        let (mut q, mut v, mut i) = (*q, *v, *i);
+        let (mut q, mut v, mut i) = (measured.position, measured.velocity, measured.current);
         let Some(mass) = at.mass.cholesky() else {
             return (q, v, i);
         };
@@ -485,7 +476,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         // state and the reference its hold will start at.
         let (q, v, i, desired, at) = if delay > 0.0 && self.ndo2_predicts_state() {
             let ahead =
-                self.predicted_state(&sampled, &q, &v, &i, &d1_force, &d2_volts, delay, period);
+                self.predicted_state(&sampled, measured, &d1_force, &d2_volts, delay, period);
             let at = self.evaluate(&ahead.0, &ahead.1);
             (ahead.0, ahead.1, ahead.2, desired_ahead(desired, delay), at)
         } else {

@@ -353,14 +353,7 @@ impl<const N: usize> AbsmcNdo2Gains<N> {
         self.sliding.validate()?;
         self.observer.validate()?;
         if let OutputDelay::Periods(periods) = self.output_delay_periods {
-            check_non_negative("output_delay_periods", periods)?;
-            if periods > MAX_OUTPUT_DELAY_PERIODS {
-                return Err(GainError::AboveMaximum {
-                    field: "output_delay_periods",
-                    value: periods,
-                    max: MAX_OUTPUT_DELAY_PERIODS,
-                });
-            }
+            check_output_delay("output_delay_periods", periods)?;
         }
         self.options.validate()
     }
@@ -422,6 +415,20 @@ impl<'de> Deserialize<'de> for OutputDelay {
         }
         deserializer.deserialize_any(DelayVisitor)
     }
+}
+
+/// An output delay of `periods` (`field` names it): finite, from 0 to
+/// [`MAX_OUTPUT_DELAY_PERIODS`].
+pub fn check_output_delay(field: &'static str, periods: f64) -> Result<(), GainError> {
+    check_non_negative(field, periods)?;
+    if periods > MAX_OUTPUT_DELAY_PERIODS {
+        return Err(GainError::AboveMaximum {
+            field,
+            value: periods,
+            max: MAX_OUTPUT_DELAY_PERIODS,
+        });
+    }
+    Ok(())
 }
 
 /// The longest output delay ABSMC+NDO2 compensates (periods).
