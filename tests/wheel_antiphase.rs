@@ -305,11 +305,14 @@ fn the_nyquist_loop_gain_on_the_wheels_crosses_one_at_500_hz_with_the_default_es
 /// at z = −1, so the observer no longer passes the estimator's Nyquist
 /// content to the output (with one raw sample per update the gain was 1.064
 /// in lockstep, above ABSMC+NDO's 1.031, and −1.041 under the realtime
-/// delay with the prediction). Asserted: below 1 in lockstep and below
-/// ABSMC+NDO's; under the realtime ASCII exchange's one period, predicted
-/// across by the law (`output_delay_periods = 1`), no period-2
-/// regeneration (signed gain below 1) and a magnitude below the
-/// uncompensated law's and ABSMC+NDO's.
+/// delay with the prediction). With the command filter for `α̇2` (the
+/// law's default since 2026-12-25) measured 0.309 in lockstep, 0.704 with
+/// one period predicted, −0.528 not predicted; ABSMC+NDO 1.031 and
+/// −1.269. Asserted: in lockstep and under the realtime ASCII exchange's
+/// one period, predicted across by the law (`output_delay_periods = 1`),
+/// a magnitude below 1 and below ABSMC+NDO's in the same condition. (Not
+/// predicted, the Nyquist gain is below 1 too, but the loop fails at lower
+/// frequencies: `tests/absmc_ndo2.rs`, the 500 Hz run.)
 #[test]
 fn absmc_ndo2_keeps_the_nyquist_loop_gain_below_one_at_500_hz() {
     let ndo2 = |predicted: usize, delay: usize| {
@@ -337,13 +340,12 @@ fn absmc_ndo2_keeps_the_nyquist_loop_gain_below_one_at_500_hz() {
          ABSMC+NDO no delay {paper_lockstep:.3}, one period {paper_delayed:.3}"
     );
     assert!(
-        lockstep < 1.0 && lockstep < paper_lockstep,
+        lockstep.abs() < 1.0 && lockstep.abs() < paper_lockstep.abs(),
         "lockstep: gain {lockstep:.3} (ABSMC+NDO {paper_lockstep:.3})"
     );
-    assert!(delayed < 1.0, "one period predicted: gain {delayed:.3}");
     assert!(
-        delayed.abs() < uncompensated.abs() && delayed.abs() < paper_delayed.abs(),
-        "predicted {delayed:.3}, not predicted {uncompensated:.3}, ABSMC+NDO {paper_delayed:.3}"
+        delayed.abs() < 1.0 && delayed.abs() < paper_delayed.abs(),
+        "one period predicted: gain {delayed:.3} (ABSMC+NDO {paper_delayed:.3})"
     );
 }
 

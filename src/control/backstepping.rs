@@ -373,6 +373,15 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
         }
     }
 
+    /// How this law obtains `α̇2`: ABSMC+NDO2 its own option, the paper's
+    /// laws the shared one.
+    fn alpha_dot(&self) -> AlphaDot {
+        match &self.config.gains {
+            ControllerGains::AbsmcNdo2(g) => g.options.alpha_dot,
+            _ => self.config.alpha_dot,
+        }
+    }
+
     /// Whether the law predicts the state across the output delay
     /// (ABSMC+NDO2 only).
     fn ndo2_predicts_state(&self) -> bool {
@@ -506,7 +515,7 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
             vd: desired.velocity,
             ad: desired.acceleration,
         };
-        let (alpha2, alpha2_dot) = match self.config.alpha_dot {
+        let (alpha2, alpha2_dot) = match self.alpha_dot() {
             AlphaDot::Model { step } => {
                 let alpha2 = self.command(&at, &centre, &d1_force);
                 let ahead = CommandPoint {

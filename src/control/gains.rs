@@ -436,7 +436,7 @@ pub const MAX_OUTPUT_DELAY_PERIODS: f64 = 4.0;
 
 /// ABSMC+NDO2's alternatives to its defaults, each measured in
 /// docs/results.md ("absmc-ndo2 options").
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Ndo2Options {
     /// One `δ̂` per joint, or eq. (37)'s one scalar for the whole law (for
@@ -453,6 +453,30 @@ pub struct Ndo2Options {
     /// passed on to the `d̂1` the law uses.
     #[serde(default)]
     pub nyquist_pass: NyquistPass,
+    /// How ABSMC+NDO2 obtains `α̇2`, in place of `[controller] alpha_dot`
+    /// (which stays the paper's three laws' option): by default the command
+    /// filter [`Ndo2Options::ALPHA_DOT`] (docs/control.md, "α̇2 under the
+    /// output delay").
+    #[serde(default = "ndo2_alpha_dot")]
+    pub alpha_dot: AlphaDot,
+}
+
+fn ndo2_alpha_dot() -> AlphaDot {
+    Ndo2Options::ALPHA_DOT
+}
+
+impl Default for Ndo2Options {
+    /// Per-joint `δ̂·sgn(s)`, fixed bandwidths, the measured Nyquist pass
+    /// and the command filter for `α̇2`.
+    fn default() -> Self {
+        Self {
+            switching_gain: SwitchingGain::default(),
+            matched: Matched::default(),
+            observer_gain: ObserverGain::default(),
+            nyquist_pass: NyquistPass::default(),
+            alpha_dot: Self::ALPHA_DOT,
+        }
+    }
 }
 
 /// What of the mechanical channel's innovation near the Nyquist frequency
@@ -512,11 +536,30 @@ impl Ndo2Options {
         matched: Matched::Adaptive,
         observer_gain: ObserverGain::Fixed,
         nyquist_pass: NyquistPass::OFF,
+        // Not consulted: the paper's laws take `[controller] alpha_dot`.
+        alpha_dot: AlphaDot::Model { step: 1e-5 },
+    };
+
+    /// ABSMC+NDO2's default `α̇2`: a critically damped command filter at
+    /// 1000 rad/s. The model's directional difference differentiates the
+    /// sampled current through the nominal dynamics; under a predicted
+    /// output delay that closes a loop the sliders do not survive (measured
+    /// in docs/control.md).
+    pub const ALPHA_DOT: AlphaDot = AlphaDot::CommandFilter {
+        bandwidth: 1000.0,
+        damping: 1.0,
     };
 
     /// Checks every option's numbers.
     pub fn validate(&self) -> Result<(), GainError> {
         self.nyquist_pass.validate()?;
+        match self.alpha_dot {
+            AlphaDot::Model { step } => check_positive("options.alpha_dot.step", step)?,
+            AlphaDot::CommandFilter { bandwidth, damping } => {
+                check_positive("options.alpha_dot.bandwidth", bandwidth)?;
+                check_positive("options.alpha_dot.damping", damping)?;
+            }
+        }
         match self.matched {
             Matched::Adaptive => {}
             Matched::SuperTwisting { k1, k2 } => {
@@ -1011,6 +1054,33 @@ mod tests {
         assert_eq!(g.validate().unwrap_err().key(), "options.nyquist_pass.gain");
         g.options.nyquist_pass = NyquistPass::OFF;
         assert!(g.validate().is_ok());
+    }
+
+    #[test]
+    fn absmc_ndo2_has_its_own_alpha_dot_validated_by_key() {
+        assert_eq!(
+            Ndo2Options::default().alpha_dot,
+            AlphaDot::CommandFilter {
+                bandwidth: 1000.0,
+                damping: 1.0
+            }
+        );
+        let parsed: Ndo2Options = toml::from_str("").unwrap();
+        assert_eq!(parsed.alpha_dot, Ndo2Options::ALPHA_DOT);
+        let parsed: Ndo2Options =
+            toml::from_str("alpha_dot = { kind = \"model\", step = 1e-5 }").unwrap();
+        assert_eq!(parsed.alpha_dot, AlphaDot::Model { step: 1e-5 });
+        let mut g = absmc_ndo2_default();
+        g.options.alpha_dot = AlphaDot::CommandFilter {
+            bandwidth: 0.0,
+            damping: 1.0,
+        };
+        assert_eq!(
+            g.validate().unwrap_err().key(),
+            "options.alpha_dot.bandwidth"
+        );
+        g.options.alpha_dot = AlphaDot::Model { step: f64::NAN };
+        assert_eq!(g.validate().unwrap_err().key(), "options.alpha_dot.step");
     }
 
     #[test]
