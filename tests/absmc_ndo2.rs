@@ -14,9 +14,9 @@ use hcm_gateway::simulate::{self, Case, CurrentNoise, RunOptions, RunResult, AXI
 use hcm_model::{DeviationPattern, HcmConfig, Trajectory};
 
 /// The measured case-2 bounds: sliders (m), wheels (rad), travel axes (m).
-/// Measured 1.33–1.51e-5, 5.50e-5, 1.56e-5 (command filter for `α̇2`,
-/// 2026-12-25); the issue's targets are 2.0e-5 and 2.0e-4, the paper's
-/// 3.4e-5 and 6.1e-4.
+/// Measured 1.33–1.49e-5, 5.74e-5, 1.75e-5 (ABSMC+NDO2's command filter
+/// for `α̇2`, 2026-12-25); the issue's targets are 2.0e-5 and 2.0e-4, the
+/// paper's 3.4e-5 and 6.1e-4.
 const SLIDER: f64 = 1.6e-5;
 const WHEEL: f64 = 7.0e-5;
 const TRAVEL: f64 = 2.0e-5;
@@ -26,15 +26,6 @@ fn bound(axis: usize) -> f64 {
         0..=3 => SLIDER,
         4 | 5 => WHEEL,
         _ => TRAVEL,
-    }
-}
-
-/// The issue's targets with its margin for a harder plant (1.5×): 3.0e-5 m
-/// on the sliders and the travel axes, 3.0e-4 rad on the wheels.
-fn harder_bound(axis: usize) -> f64 {
-    1.5 * match axis {
-        4 | 5 => 2.0e-4,
-        _ => 2.0e-5,
     }
 }
 
@@ -123,11 +114,12 @@ fn case2_offline_holds_on_a_harder_plant() {
         }),
         ..RunOptions::new(Case::Two, Law::AbsmcNdo2)
     };
-    // Measured 1.32–1.49e-5 m, 1.01e-4 rad, 1.84–1.91e-5 m.
+    // Measured 1.34–1.51e-5 m, 6.40e-5 rad, 1.82–1.88e-5 m: within the
+    // default plant's bounds, so within the issue's 1.5× of its targets.
     let result = offline(options);
     assert_within(
         &result,
-        harder_bound,
+        bound,
         "with a 250 rad/s estimator, seeded deviation and 10 mA noise",
     );
     assert_eq!(result.clamped_cycles, 0);
@@ -137,22 +129,17 @@ fn case2_offline_holds_on_a_harder_plant() {
 /// (`simulate --link-delay 1`) with 10 mA of current noise: ABSMC+NDO2
 /// told the delay (`output_delay_periods = 1`, the state prediction) stays
 /// within the issue's targets (2.0e-5 m on the sliders, 2.0e-4 rad on the
-/// wheels) without clamping (measured 1.85e-5 m, 1.09e-4 rad). Not told,
-/// case 2's friction still holds it at 1 kHz, but the machine without it
-/// does not: case 1 before its disturbances (11 s), the wheels reach 0.30
-/// rad not predicted against 4.6e-6 predicted (docs/control.md).
+/// wheels) without clamping (measured 1.88e-5 m, 1.11e-4 rad). At 1 kHz
+/// the law holds this delay not told too (1.55e-5 m, 6.5e-5 rad): the
+/// prediction is what 500 Hz needs (the next test; docs/control.md).
 #[test]
 fn case2_offline_under_the_ascii_delay_holds_the_targets_when_predicted() {
-    let run = |case: Case, predicted: f64, noise: Option<CurrentNoise>, duration: Option<f64>| {
-        offline(RunOptions {
-            controller: Some(predicting(predicted)),
-            current_noise: noise,
-            output_delay_periods: 1.0,
-            duration,
-            ..RunOptions::new(case, Law::AbsmcNdo2)
-        })
-    };
-    let predicted = run(Case::Two, 1.0, NOISE, None);
+    let predicted = offline(RunOptions {
+        controller: Some(predicting(1.0)),
+        current_noise: NOISE,
+        output_delay_periods: 1.0,
+        ..RunOptions::new(Case::Two, Law::AbsmcNdo2)
+    });
     // The targets name the sliders and the wheels; the travel axes
     // (measured 2.5e-5) are held to 1.5× the sliders' (3.0e-5).
     let target = |axis| match axis {
@@ -178,16 +165,13 @@ fn case2_offline_under_the_ascii_delay_holds_the_targets_when_predicted() {
             refused.err()
         );
     }
-    let undisturbed = |predicted: f64| run(Case::One, predicted, None, Some(11.0));
-    let (told, blind) = (undisturbed(1.0), undisturbed(0.0));
-    assert_blind_runs_away(&told, &blind, 1000.0, "case 1, undisturbed");
 }
 
 /// At 500 Hz the ASCII exchange's one period is 2 ms: told the delay,
 /// ABSMC+NDO2 holds case 2 with 10 mA of noise without clamping, under the
-/// paper's Table 3 (3.4e-5 m, 6.1e-4 rad; measured 2.75–3.10e-5 m, 2.46e-4
-/// rad, 3.2e-5 m on the travel axes); not told, it clamps and the wheels
-/// run away (measured 0.32 rad, 8 469 clamped cycles). With the model's
+/// paper's Table 3 (3.4e-5 m, 6.1e-4 rad; measured 3.34e-5 m, 2.57e-4
+/// rad, 3.24e-5 m on the travel axes); not told, it clamps and the wheels
+/// run away (measured 0.32 rad, 5 666 clamped cycles). With the model's
 /// directional difference for `α̇2` (the shared option) the sliders ran
 /// away told or not (6.9e-3 m, 5 907 clamped): docs/control.md, "α̇2
 /// under the output delay".

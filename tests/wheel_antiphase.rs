@@ -306,8 +306,8 @@ fn the_nyquist_loop_gain_on_the_wheels_crosses_one_at_500_hz_with_the_default_es
 /// content to the output (with one raw sample per update the gain was 1.064
 /// in lockstep, above ABSMC+NDO's 1.031, and −1.041 under the realtime
 /// delay with the prediction). With the command filter for `α̇2` (the
-/// law's default since 2026-12-25) measured 0.309 in lockstep, 0.704 with
-/// one period predicted, −0.528 not predicted; ABSMC+NDO 1.031 and
+/// law's default since 2026-12-25) measured 0.361 in lockstep, 0.486 with
+/// one period predicted, −0.557 not predicted; ABSMC+NDO 1.031 and
 /// −1.269. Asserted: in lockstep and under the realtime ASCII exchange's
 /// one period, predicted across by the law (`output_delay_periods = 1`),
 /// a magnitude below 1 and below ABSMC+NDO's in the same condition. (Not

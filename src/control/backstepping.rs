@@ -528,8 +528,13 @@ impl<D: JointDynamics<N>, const N: usize> BacksteppingController<D, N> {
                 (alpha2, (self.command_at(&ahead, &d1_force) - alpha2) / step)
             }
             AlphaDot::CommandFilter { bandwidth, damping } => {
-                let raw = self.command(&at, &centre, &d1_force);
-                self.filtered(&raw, bandwidth, damping, elapsed)
+                // α2 is linear in d̂1 (−K⁻¹d̂1): the filter runs on the rest
+                // and d̂1 enters as it is, its rate taken as zero as the
+                // model's difference takes it. Filtering d̂1 too would
+                // differentiate the observer's estimate into the voltage.
+                let raw = self.command(&at, &centre, &Vector::zeros());
+                let (x, xd) = self.filtered(&raw, bandwidth, damping, elapsed);
+                (x - d1_force.component_div(&self.torque_gain), xd)
             }
         };
         let z3 = i - alpha2;

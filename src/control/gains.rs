@@ -542,9 +542,9 @@ impl Ndo2Options {
 
     /// ABSMC+NDO2's default `α̇2`: a critically damped command filter at
     /// 1000 rad/s. The model's directional difference differentiates the
-    /// sampled current through the nominal dynamics; under a predicted
-    /// output delay that closes a loop the sliders do not survive (measured
-    /// in docs/control.md).
+    /// current through the nominal dynamics; on the state predicted across
+    /// an output delay that closes a loop the sliders do not survive
+    /// (measured in docs/control.md).
     pub const ALPHA_DOT: AlphaDot = AlphaDot::CommandFilter {
         bandwidth: 1000.0,
         damping: 1.0,
@@ -689,7 +689,8 @@ pub enum AlphaDot {
         /// Time step of the directional difference (s).
         step: f64,
     },
-    /// A second-order command filter on `α2` (dynamic-surface style).
+    /// A second-order command filter on `α2` (dynamic-surface style), run
+    /// on `α2` less its `d̂1` term, which enters unfiltered with `d̂̇1 ≈ 0`.
     CommandFilter {
         /// Natural frequency (rad/s).
         bandwidth: f64,
