@@ -70,5 +70,11 @@ fn closed_loop(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, controller_step, closed_loop);
+// No plots: criterion's plotting backend needs system fonts and panics
+// without them (a fresh machine has none); the numbers are what we report.
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = controller_step, closed_loop
+}
 criterion_main!(benches);
