@@ -553,13 +553,11 @@ impl Ndo2Options {
     /// Checks every option's numbers.
     pub fn validate(&self) -> Result<(), GainError> {
         self.nyquist_pass.validate()?;
-        match self.alpha_dot {
-            AlphaDot::Model { step } => check_positive("options.alpha_dot.step", step)?,
-            AlphaDot::CommandFilter { bandwidth, damping } => {
-                check_positive("options.alpha_dot.bandwidth", bandwidth)?;
-                check_positive("options.alpha_dot.damping", damping)?;
-            }
-        }
+        self.alpha_dot.validate_keyed([
+            "options.alpha_dot.step",
+            "options.alpha_dot.bandwidth",
+            "options.alpha_dot.damping",
+        ])?;
         match self.matched {
             Matched::Adaptive => {}
             Matched::SuperTwisting { k1, k2 } => {
@@ -702,11 +700,18 @@ pub enum AlphaDot {
 impl AlphaDot {
     /// Checks the step, or the filter's bandwidth and damping.
     pub fn validate(&self) -> Result<(), GainError> {
+        self.validate_keyed(["alpha_dot.step", "alpha_dot.bandwidth", "alpha_dot.damping"])
+    }
+
+    /// [`AlphaDot::validate`] reporting under `keys`: the step's, the
+    /// bandwidth's and the damping's.
+    fn validate_keyed(&self, keys: [&'static str; 3]) -> Result<(), GainError> {
+        let [step_key, bandwidth_key, damping_key] = keys;
         match *self {
-            Self::Model { step } => check_positive("alpha_dot.step", step),
+            Self::Model { step } => check_positive(step_key, step),
             Self::CommandFilter { bandwidth, damping } => {
-                check_positive("alpha_dot.bandwidth", bandwidth)?;
-                check_positive("alpha_dot.damping", damping)
+                check_positive(bandwidth_key, bandwidth)?;
+                check_positive(damping_key, damping)
             }
         }
     }
