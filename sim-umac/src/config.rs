@@ -172,6 +172,11 @@ pub struct TimingConfig {
     /// also sets I10 = 8 388 608 / kHz.
     #[serde(default)]
     pub servo_hz: Option<f64>,
+    /// I8 at power-on: the real-time interrupt every I8 + 1 servo cycles
+    /// (PLC 0's rate under the Turbo task model); absent: the firmware's
+    /// default, 2. An installation sets it; the host may read it.
+    #[serde(default)]
+    pub i8: Option<u32>,
     /// SCHED_FIFO priority (1..=99) for the server and servo-clock threads
     /// in realtime timing; absent: normal priority. A real UMAC's servo
     /// clock is hardware: on a host shared with other work this keeps the
@@ -199,6 +204,7 @@ impl Default for TimingConfig {
         Self {
             mode: default_mode(),
             servo_hz: None,
+            i8: None,
             fifo_priority: None,
             model: default_task_model(),
             turbo: TurboTiming::default(),
@@ -608,6 +614,14 @@ fn rules(f: &SimConfigFile, hcm: Option<&HcmConfig>) -> Vec<KeyError> {
                 bad(
                     "timing.servo_hz",
                     format!("{hz} Hz is outside 100 Hz to 100 kHz"),
+                );
+            }
+        }
+        if let Some(i8) = f.timing.i8 {
+            if i8 > 8_388_607 {
+                bad(
+                    "timing.i8",
+                    format!("{i8} is outside I8's range 0 to 8388607"),
                 );
             }
         }

@@ -151,6 +151,9 @@ impl Machine {
         if let Some(hz) = config.servo_hz() {
             controller.core.ivars[10] = (8_388_608.0 / (hz / 1000.0)).round();
         }
+        if let Some(i8) = file.timing.i8 {
+            controller.core.ivars[8] = f64::from(i8);
+        }
         // The DPRAM the firmware found at power-on: I24 its base (0: none),
         // I4904 bits 16-23 the UBUS ICs, Y:$3F its end (Memory::with_dpram).
         let dpram = file.dpram.layout();
