@@ -241,7 +241,9 @@ fn echo_dpram(n: usize) {
     let mut config = hcm_gateway::harness::embedded_config().expect("config");
     config.umac.address = sim.local_addr().to_string();
     config.umac.cyclic_mode = CyclicMode::Dpram;
-    let mut cycle = LinkCycle::new(establish(&config.umac, &config.axes).expect("link set-up"));
+    let mut cycle = LinkCycle::new(
+        establish(&config.umac, &config.axes, config.period()).expect("link set-up"),
+    );
     let outputs = LinkOutputs::default();
     let sizes = vec![(8 + 36, 1), (8, 104)];
     let mut stream = TcpStream::connect(echo_server(sizes.clone())).expect("echo");
@@ -276,7 +278,7 @@ fn echo(n: usize) {
     let sim = sim_umac::spawn(sim_config).expect("sim-umac");
     let mut config = hcm_gateway::harness::embedded_config().expect("config");
     config.umac.address = sim.local_addr().to_string();
-    let session = establish(&config.umac, &config.axes).expect("link set-up");
+    let session = establish(&config.umac, &config.axes, config.period()).expect("link set-up");
     // The same line the cycle sends: DAC and enable writes, then queries.
     let mut line = String::new();
     for v in &session.axes {

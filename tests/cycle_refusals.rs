@@ -31,7 +31,7 @@ fn disconnected_cycle() -> (GatewayCycle, rtrb::Consumer<Ack>, LinkSupervisor) {
     // Port 1 on loopback: nothing listens, every connect is refused.
     config.umac.address = "127.0.0.1:1".into();
     let (supervisor, port) =
-        LinkSupervisor::spawn(config.umac.clone(), config.axes.clone()).unwrap();
+        LinkSupervisor::spawn(config.umac.clone(), config.axes.clone(), config.period()).unwrap();
     let (ack_tx, acks) = rtrb::RingBuffer::new(4);
     let (_swap_tx, swap_rx) = rtrb::RingBuffer::new(1);
     let (retired_tx, _retired_rx) = rtrb::RingBuffer::new(1);

@@ -166,11 +166,45 @@ fn the_blocks_carry_outputs_to_the_dacs_and_registers_back_in_lockstep() {
     sim.shutdown();
 }
 
+/// Set-up in realtime pacing reads I8: the factory RTI (every 3 servo
+/// cycles, 752.9 Hz) is slower than the 1 kHz loop and the session says so,
+/// naming I8 and the value that would do, having written no I8; a UMAC
+/// commissioned with I8 = 0 gets no warning; at 500 Hz the factory RTI is
+/// fast enough.
+#[test]
+fn an_rti_slower_than_the_loop_is_reported_and_left_alone() {
+    let warning_at = |sim: &SimHandle, period: Duration| {
+        let config = config_for(sim);
+        establish_paced(&config.umac, &config.axes, Pacing::Realtime { period })
+            .unwrap()
+            .warning
+    };
+    let sim = sim(TimingMode::Realtime);
+    let warning = warning_at(&sim, Duration::from_millis(1)).expect("752.9 Hz RTI against 1 kHz");
+    assert!(
+        warning.contains("every I8 + 1 = 3 servo cycles"),
+        "{warning}"
+    );
+    assert!(warning.contains("set I8 ≤ 1 on the UMAC"), "{warning}");
+    assert_eq!(query(sim.local_addr(), "I8").trim(), "2");
+    assert_eq!(warning_at(&sim, Duration::from_millis(2)), None);
+    sim.shutdown();
+
+    let commissioned = sim_with(TimingMode::Realtime, |c| c.file.timing.i8 = Some(0));
+    assert_eq!(warning_at(&commissioned, Duration::from_millis(1)), None);
+    commissioned.shutdown();
+}
+
 #[test]
 fn a_late_sequence_is_continued_not_mismatched() {
     let sim = sim(TimingMode::Realtime);
     let config = config_for(&sim);
-    let mut link = link(&config, Pacing::Realtime);
+    let mut link = link(
+        &config,
+        Pacing::Realtime {
+            period: config.period(),
+        },
+    );
     let mut out = LinkOutputs::default();
     out.dac[0] = 1000;
     out.amp_enable[0] = true;

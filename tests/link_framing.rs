@@ -128,7 +128,8 @@ fn another_client_changing_i3_is_restored_while_the_link_runs() {
     c.file.timing.mode = TimingMode::Realtime;
     let sim = sim_umac::spawn(c).unwrap();
     let config = config_for(&sim);
-    let session = hcm_gateway::link::establish(&config.umac, &config.axes).unwrap();
+    let session =
+        hcm_gateway::link::establish(&config.umac, &config.axes, config.period()).unwrap();
     let mut link = AsciiCycle::new(session);
     let out = LinkOutputs::default();
     let deadline = || Instant::now() + Duration::from_millis(300);

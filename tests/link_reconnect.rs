@@ -64,7 +64,7 @@ fn reconnects_with_backoff_without_leaking_sockets() {
     config.umac.connect_timeout_ms = 200;
 
     let (supervisor, mut port) =
-        LinkSupervisor::spawn(config.umac.clone(), config.axes.clone()).unwrap();
+        LinkSupervisor::spawn(config.umac.clone(), config.axes.clone(), config.period()).unwrap();
     let mut link = wait_for_link(&mut port);
     let out = LinkOutputs::default();
     let deadline = || Instant::now() + Duration::from_millis(50);

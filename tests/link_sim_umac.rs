@@ -50,7 +50,7 @@ fn fresh(link: &mut AsciiCycle, out: &LinkOutputs) -> hcm_gateway::link::RawFeed
 fn setup_identifies_the_controller_and_the_cycle_moves_an_axis() {
     let sim = sim(true);
     let config = config_for(&sim);
-    let session = establish(&config.umac, &config.axes).unwrap();
+    let session = establish(&config.umac, &config.axes, config.period()).unwrap();
     assert_eq!(session.identity.cid, 603382);
     assert_eq!(session.identity.version, "1.947");
     assert_eq!(session.identity.card_type, "TURBO2");
@@ -106,7 +106,7 @@ fn an_unknown_controller_is_refused() {
     let sim = sim(true);
     let mut config = config_for(&sim);
     config.umac.accepted_cids = vec![602413];
-    match establish(&config.umac, &config.axes) {
+    match establish(&config.umac, &config.axes, config.period()) {
         Err(e @ LinkError::UnknownController { cid: 603382, .. }) => {
             // Which identity was seen, and how to accept it.
             assert_eq!(
@@ -129,7 +129,7 @@ fn an_absent_controller_is_a_connect_error() {
     let mut config = config_for(&sim(true));
     config.umac.address = port.to_string();
     let started = Instant::now();
-    match establish(&config.umac, &config.axes) {
+    match establish(&config.umac, &config.axes, config.period()) {
         Err(e @ LinkError::Connect { .. }) => assert!(e.to_string().contains(&port.to_string())),
         other => panic!("{other:?}"),
     }
@@ -143,7 +143,7 @@ fn a_late_reply_is_missed_cycles_then_read_for_its_own_request() {
     // Wall-clock delays: sim-umac in realtime timing.
     let sim = sim(false);
     let config = config_for(&sim);
-    let mut link = AsciiCycle::new(establish(&config.umac, &config.axes).unwrap());
+    let mut link = AsciiCycle::new(establish(&config.umac, &config.axes, config.period()).unwrap());
     let timeout = Duration::from_secs(1);
     link.connection()
         .command("SIM FAULT DELAY 40", timeout)
@@ -197,7 +197,7 @@ fn cleared_then_dropped(link: &mut AsciiCycle, n: u32, wait: Duration) {
 fn a_vanished_controller_is_an_error_not_a_hang() {
     let sim = sim(true);
     let config = config_for(&sim);
-    let mut link = AsciiCycle::new(establish(&config.umac, &config.axes).unwrap());
+    let mut link = AsciiCycle::new(establish(&config.umac, &config.axes, config.period()).unwrap());
     fresh(&mut link, &LinkOutputs::default());
     sim.shutdown();
     let started = Instant::now();
@@ -228,7 +228,7 @@ fn a_cyclic_exchange_allocates_nothing() {
     // every exchange gets its reply, however loaded the host.
     let sim = sim(true);
     let config = config_for(&sim);
-    let mut link = AsciiCycle::new(establish(&config.umac, &config.axes).unwrap());
+    let mut link = AsciiCycle::new(establish(&config.umac, &config.axes, config.period()).unwrap());
     let mut out = LinkOutputs::default();
     fresh(&mut link, &out);
     let mut fresh_cycles = 0;

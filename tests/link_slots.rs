@@ -64,7 +64,7 @@ fn refused(preload: &str, mode: CyclicMode, slot: &str, holds: &str, key: &str) 
     let before = snapshot(&sim);
     let config = config_for(&sim, mode);
     // Realtime pacing: no SIM STEP moves the lockstep sim's clock.
-    match establish(&config.umac, &config.axes) {
+    match establish(&config.umac, &config.axes, config.period()) {
         Err(e @ LinkError::SlotTaken { .. }) => {
             let text = e.to_string();
             assert!(

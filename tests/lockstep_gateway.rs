@@ -149,6 +149,13 @@ fn lockstep_is_refused_against_a_controller_on_its_own_clock() {
         "{message}"
     );
     // The same controller is fine for realtime pacing.
-    assert!(establish_paced(&config.umac, &config.axes, Pacing::Realtime).is_ok());
+    assert!(establish_paced(
+        &config.umac,
+        &config.axes,
+        Pacing::Realtime {
+            period: config.period()
+        }
+    )
+    .is_ok());
     sim.shutdown();
 }

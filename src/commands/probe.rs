@@ -31,7 +31,7 @@ use crate::link::framing::{self, Handshake, WANTED};
 use crate::link::slots::{PVar, Slots};
 use crate::link::survey::{self, Holding, Plan, Survey};
 use crate::link::watchdog::TripLimit;
-use crate::link::{AxisVars, Connection, Identity, LinkError};
+use crate::link::{AxisVars, Connection, Identity, LinkError, RtiTiming};
 
 /// Arguments of `hcm-gateway probe`.
 #[derive(Debug, Args)]
@@ -220,6 +220,20 @@ pub struct Recommendation {
     pub exchange_deadline_us: Option<u64>,
     /// The rule, in words, with the numbers it used.
     pub reason: String,
+    /// dpram recommended at a rate the controller's RTI (PLC 0, the block
+    /// mover) is slower than: what to set ([`rti_advice`]).
+    pub rti: Option<String>,
+}
+
+/// With dpram recommended at `rec.rate_hz`: the I8 advice if the
+/// controller's RTI (`rti`) is slower than that rate
+/// ([`crate::link::rti`]).
+pub fn rti_advice(rec: &Recommendation, rti: RtiTiming) -> Option<String> {
+    let rate = rec
+        .rate_hz
+        .filter(|_| rec.mode == Some(CyclicMode::Dpram.name()))?;
+    rti.slower_than(Duration::from_secs_f64(1.0 / f64::from(rate)))
+        .map(|slow| slow.to_string())
 }
 
 /// The deadline an exchange with round trips `s` needs: its p99.9 × 1.25
@@ -265,6 +279,7 @@ pub fn recommend(ascii: &Stats, dpram: Option<&Stats>) -> Recommendation {
                 1_000_000 / r,
                 EXCHANGE_SHARE * 100.0
             ),
+            rti: None,
         },
         None => Recommendation {
             mode: Some(mode.name()),
@@ -275,6 +290,7 @@ pub fn recommend(ascii: &Stats, dpram: Option<&Stats>) -> Recommendation {
                 RATES_HZ[RATES_HZ.len() - 1],
                 EXCHANGE_SHARE * 100.0
             ),
+            rti: None,
         },
     }
 }
@@ -424,7 +440,9 @@ pub fn probe(address: &str, config: &Config, samples: usize) -> Result<ProbeRepo
         None
     };
     report.dpram = Some(dpram);
-    report.recommendation = Some(recommend(&ascii, dpram_stats.as_ref()));
+    let mut recommendation = recommend(&ascii, dpram_stats.as_ref());
+    recommendation.rti = rti_advice(&recommendation, RtiTiming { i10, i8 });
+    report.recommendation = Some(recommendation);
     report.round_trip = Some(RoundTrips {
         ascii,
         ascii_queries: queries,
@@ -686,6 +704,9 @@ impl fmt::Display for ProbeReport {
                 _ => writeln!(f, "recommended   nothing: the link is too slow")?,
             }
             writeln!(f, "  because {}", rec.reason)?;
+            if let Some(rti) = &rec.rti {
+                writeln!(f, "  and       {rti}")?;
+            }
         }
         Ok(())
     }
@@ -734,5 +755,21 @@ mod tests {
         let r = recommend(&stats(5000.0), None);
         assert_eq!(r.rate_hz, None);
         assert!(r.reason.contains("too slow"), "{}", r.reason);
+    }
+
+    #[test]
+    fn dpram_at_a_rate_above_the_rti_comes_with_the_i8_to_set() {
+        let factory = RtiTiming {
+            i10: 3_713_992,
+            i8: 2,
+        };
+        // dpram at 2 kHz: even every servo cycle (2258.6 Hz) will do, I8 = 0.
+        let dpram = recommend(&stats(400.0), Some(&stats(100.0)));
+        let advice = rti_advice(&dpram, factory).expect("752.9 Hz < 2 kHz");
+        assert!(advice.contains("set I8 = 0 on the UMAC"), "{advice}");
+        assert_eq!(rti_advice(&dpram, RtiTiming { i8: 0, ..factory }), None);
+        // ascii does not use PLC 0.
+        let ascii = recommend(&stats(200.0), None);
+        assert_eq!(rti_advice(&ascii, factory), None);
     }
 }

@@ -131,7 +131,9 @@ impl Gateway {
             ));
         }
         let pacing = match config.rt.timing {
-            Timing::Realtime => Pacing::Realtime,
+            Timing::Realtime => Pacing::Realtime {
+                period: config.period(),
+            },
             Timing::Lockstep => Pacing::Lockstep {
                 period: config.period(),
             },

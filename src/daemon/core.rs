@@ -214,6 +214,11 @@ impl Core for LoopCore {
                     } else {
                         self.link_stats.as_ref().and_then(|l| l.last_error())
                     },
+                    link_warning: if s.link_up {
+                        self.link_stats.as_ref().and_then(|l| l.warning())
+                    } else {
+                        None
+                    },
                     position: s.position,
                 })))
             }

@@ -295,6 +295,29 @@ impl Connection {
             .collect();
         Ok(lines.join("\n"))
     }
+
+    /// [`Self::command`] for a query of one integer (an I-variable): its
+    /// reply as an integer in `range`, else `UnexpectedReply` naming the
+    /// request and saying the reply is not `what`.
+    pub fn query_integer(
+        &mut self,
+        command: &str,
+        range: std::ops::RangeInclusive<u32>,
+        what: &str,
+        timeout: Duration,
+    ) -> Result<u32, LinkError> {
+        let text = self.command(command, timeout)?;
+        let (low, high) = (f64::from(*range.start()), f64::from(*range.end()));
+        pmac_protocol::ascii::parse_number(text.trim().as_bytes())
+            .ok()
+            .map(|n| n.as_f64())
+            .filter(|v| v.is_finite() && (low..=high).contains(v) && v.fract() == 0.0)
+            .map(|v| v as u32)
+            .ok_or_else(|| LinkError::UnexpectedReply {
+                request: command.into(),
+                detail: format!("{text:?} is not {what}"),
+            })
+    }
 }
 
 /// Waits until `stream` has bytes to read (or its peer closed it) or

@@ -26,7 +26,7 @@
 
 use std::time::Duration;
 
-use pmac_protocol::ascii::{parse_number, BatchError, CommandLine};
+use pmac_protocol::ascii::{BatchError, CommandLine};
 use pmac_protocol::text::{TextReply, SIM_PENDING};
 
 use super::conn::Connection;
@@ -41,7 +41,10 @@ const NS_PER_MS: u128 = 1_000_000;
 pub enum Pacing {
     /// The controller's servo clock runs on its own (a real UMAC, or
     /// sim-umac in realtime timing).
-    Realtime,
+    Realtime {
+        /// The control period (dpram mode's set-up compares the RTI with it).
+        period: Duration,
+    },
     /// Each exchange advances sim-umac's servo clock by one control period
     /// (`rt.timing = "lockstep"`).
     Lockstep {
@@ -186,16 +189,12 @@ pub fn check(
 /// The controller's servo period I10 (units of 1/8388608 ms), a positive
 /// integer.
 pub fn read_i10(conn: &mut Connection, timeout: Duration) -> Result<u32, LinkError> {
-    let text = conn.command("I10", timeout)?;
-    let i10 = parse_number(text.trim().as_bytes())
-        .ok()
-        .map(|n| n.as_f64())
-        .filter(|v| v.is_finite() && *v >= 1.0 && *v <= f64::from(u32::MAX) && v.fract() == 0.0)
-        .ok_or_else(|| LinkError::UnexpectedReply {
-            request: "I10".into(),
-            detail: format!("{text:?} is not a servo period (a positive integer)"),
-        })?;
-    Ok(i10 as u32)
+    conn.query_integer(
+        "I10",
+        1..=u32::MAX,
+        "a servo period (a positive integer)",
+        timeout,
+    )
 }
 
 #[cfg(test)]

@@ -6,7 +6,8 @@
 //! the cyclic exchange of either mode behind one enum (`mode`): ASCII
 //! (`cyclic`: one GETRESPONSE per cycle writing the DACs and reading
 //! encoders, currents and flags) or DPRAM (`dpram`: SETMEM / GETMEM of fixed
-//! blocks moved by a PLC); lockstep pacing of sim-umac (`lockstep`); the
+//! blocks moved by a PLC, whose real-time interrupt `rti` checks against
+//! the loop); lockstep pacing of sim-umac (`lockstep`); the
 //! raw passthrough's guard (`guard`).
 
 pub mod conn;
@@ -18,6 +19,7 @@ pub mod guard;
 pub mod lockstep;
 pub mod mode;
 pub mod mvars;
+pub mod rti;
 pub mod setup;
 pub mod slots;
 pub mod supervisor;
@@ -35,6 +37,7 @@ pub use dpram_presence::{DpramAbsent, DpramBus, DpramPresence};
 pub use lockstep::{Pacing, ServoSteps};
 pub use mode::LinkCycle;
 pub use mvars::AxisVars;
+pub use rti::{RtiTiming, SlowRti};
 pub use setup::{
     check_identity, establish, establish_after, establish_paced, identify, Identity, Session,
 };

@@ -23,6 +23,7 @@ use super::conn::Connection;
 use super::cyclic::CycleOutcome;
 use super::lockstep::{self, Pacing, ServoSteps};
 use super::mvars::AxisVars;
+use super::rti::RtiTiming;
 use super::slots::{PVar, Slots, MARKER};
 use super::survey::{self, Plan};
 use super::watchdog::{self, TripLimit};
@@ -125,12 +126,20 @@ pub struct Session {
     pub handshake: super::framing::Restore,
     /// The PLC, P- and M-variable numbers the link uses.
     pub slots: Slots,
+    /// What set-up found wrong with the controller's settings for this
+    /// loop, though the link runs: dpram mode's RTI slower than the loop
+    /// ([`super::rti`]); logged as a warning at set-up.
+    pub warning: Option<String>,
 }
 
-/// Connects and sets up the controller for realtime pacing. Every step has
-/// `connect_timeout_ms`.
-pub fn establish(umac: &UmacConfig, axes: &[AxisConfig]) -> Result<Session, LinkError> {
-    establish_paced(umac, axes, Pacing::Realtime)
+/// Connects and sets up the controller for realtime pacing of a loop with
+/// `period`. Every step has `connect_timeout_ms`.
+pub fn establish(
+    umac: &UmacConfig,
+    axes: &[AxisConfig],
+    period: Duration,
+) -> Result<Session, LinkError> {
+    establish_paced(umac, axes, Pacing::Realtime { period })
 }
 
 /// Connects and sets up the controller; in lockstep pacing a controller
@@ -179,8 +188,32 @@ pub fn establish_after(
     let found = survey::survey(&mut conn, &plan, timeout)?;
     found.check()?;
 
+    // dpram mode's block mover runs at the RTI: slower than the loop, the
+    // link runs with stale cycles; said, not changed (I8 is the
+    // installation's).
+    let warning = match (umac.cyclic_mode, pacing) {
+        (CyclicMode::Dpram, Pacing::Realtime { period }) => {
+            let rti = RtiTiming {
+                i10,
+                i8: super::rti::read_i8(&mut conn, timeout)?,
+            };
+            rti.slower_than(period).map(|slow| {
+                tracing::warn!(
+                    %addr,
+                    i8 = rti.i8,
+                    i10,
+                    rti_hz = slow.rti_hz,
+                    loop_hz = slow.loop_hz,
+                    "{slow}"
+                );
+                slow.to_string()
+            })
+        }
+        _ => None,
+    };
+
     let steps = match pacing {
-        Pacing::Realtime => None,
+        Pacing::Realtime { .. } => None,
         Pacing::Lockstep { period } => Some(lockstep::check(&mut conn, period, i10, timeout)?),
     };
 
@@ -272,6 +305,7 @@ pub fn establish_after(
         restarted,
         handshake,
         slots,
+        warning,
     })
 }
 

@@ -74,20 +74,35 @@ pub struct LinkStats {
     /// Set-ups after the first that found I3/I4/I6 changed (another client
     /// on the controller) and restored them.
     pub handshake_restores: AtomicU64,
-    last_error: std::sync::Mutex<Option<String>>,
+    last_error: Note,
+    /// What the last set-up found wrong with the controller's settings
+    /// for this loop, though the link runs (`Session::warning`).
+    warning: Note,
+}
+
+/// A sentence the supervisor leaves for the operator core.
+#[derive(Debug, Default)]
+struct Note(std::sync::Mutex<Option<String>>);
+
+impl Note {
+    fn get(&self) -> Option<String> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    fn set(&self, text: Option<String>) {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = text;
+    }
 }
 
 impl LinkStats {
     /// Why the last connection attempt failed; `None` once a link is set up.
     pub fn last_error(&self) -> Option<String> {
-        self.last_error
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .clone()
+        self.last_error.get()
     }
 
-    fn set_last_error(&self, error: Option<String>) {
-        *self.last_error.lock().unwrap_or_else(|e| e.into_inner()) = error;
+    /// The last set-up's warning about the controller's settings, if any.
+    pub fn warning(&self) -> Option<String> {
+        self.warning.get()
     }
 }
 
@@ -99,9 +114,14 @@ pub struct LinkSupervisor {
 }
 
 impl LinkSupervisor {
-    /// Starts the supervisor for realtime pacing; returns it and the loop's port.
-    pub fn spawn(umac: UmacConfig, axes: Vec<AxisConfig>) -> std::io::Result<(Self, LinkPort)> {
-        Self::spawn_paced(umac, axes, Pacing::Realtime)
+    /// Starts the supervisor for realtime pacing of a loop with `period`;
+    /// returns it and the loop's port.
+    pub fn spawn(
+        umac: UmacConfig,
+        axes: Vec<AxisConfig>,
+        period: Duration,
+    ) -> std::io::Result<(Self, LinkPort)> {
+        Self::spawn_paced(umac, axes, Pacing::Realtime { period })
     }
 
     /// Starts the supervisor; every link it sets up is paced by `pacing`.
@@ -214,17 +234,18 @@ fn supervise(
                          (another client on the controller?); restored"
                     );
                 }
+                stats.warning.set(session.warning.clone());
                 stats.connections.fetch_add(1, Ordering::Relaxed);
                 backoff.reset();
                 last_error.clear();
-                stats.set_last_error(None);
+                stats.last_error.set(None);
                 if to_loop.push(Box::new(LinkCycle::new(session))).is_ok() {
                     loop_has_link = true;
                 }
             }
             Err(e) => {
                 let message = e.to_string();
-                stats.set_last_error(Some(message.clone()));
+                stats.last_error.set(Some(message.clone()));
                 if message != last_error {
                     if matches!(e, super::LinkError::Lockstep { .. }) {
                         // A configuration mismatch, not an absent controller.

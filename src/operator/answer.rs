@@ -117,6 +117,10 @@ pub struct StatusView {
     pub torn_samples: u64,
     /// Why the link is down (the supervisor's last error), while it is.
     pub link_error: Option<String>,
+    /// What the last set-up found wrong with the controller's settings for
+    /// this loop, though the link runs (dpram mode's RTI slower than the
+    /// loop).
+    pub link_warning: Option<String>,
     /// Measured positions (m or rad).
     pub position: [f64; AXES],
 }
@@ -158,6 +162,7 @@ impl StatusView {
             "stale_samples": self.stale_samples,
             "torn_samples": self.torn_samples,
             "link_error": self.link_error,
+            "link_warning": self.link_warning,
             "position": self.position,
         })
     }
@@ -219,6 +224,7 @@ mod tests {
             stale_samples: 0,
             torn_samples: 0,
             link_error: None,
+            link_warning: None,
             position: [0.0; AXES],
         }
     }
@@ -282,6 +288,7 @@ mod tests {
                 "link_error",
                 "link_losses",
                 "link_up",
+                "link_warning",
                 "missed_cycles",
                 "position",
                 "stale_samples",

@@ -73,6 +73,7 @@ impl Core for FakeCore {
                 stale_samples: 0,
                 torn_samples: 0,
                 link_error: None,
+                link_warning: None,
                 position: [0.0; AXES],
             }))),
             Call::Enable | Call::Disable | Call::Stop | Call::EStop | Call::Reset => {
