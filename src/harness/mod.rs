@@ -215,6 +215,10 @@ impl SimSession {
         if let Some(hz) = options.servo_hz {
             sim_config.file.timing.servo_hz = Some(hz);
         }
+        // The embedded UMAC is commissioned for the gateway: its real-time
+        // interrupt (PLC 0, dpram mode's block mover) every servo cycle, as
+        // docs/operator.md asks of a UMAC run in dpram mode.
+        sim_config.file.timing.i8 = Some(0);
         // The embedded UMAC's threads just below the loop's priority where
         // SCHED_FIFO is permitted: a real UMAC is not starved by the host.
         sim_config.file.timing.fifo_priority = Some(config.rt.priority.saturating_sub(10).max(1));
