@@ -232,10 +232,23 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
         .min(jobs.len())
         .max(1);
     let next = std::sync::atomic::AtomicUsize::new(0);
+    // A run is a ping-pong between its loop thread and its sim-umac: on one
+    // core each hand-over is a local switch, not a cross-CPU wake-up
+    // (measured: docs/results.md, "`paper`'s wall time"). Threads the
+    // worker starts inherit its core. With more workers than cores, none
+    // is pinned.
+    let cores = core_affinity::get_core_ids().unwrap_or_default();
+    let pinned = |worker: usize| (workers <= cores.len()).then(|| cores[worker]);
     let results: Vec<Result<Vec<(usize, PaperRun)>, PaperError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..workers)
-            .map(|_| {
-                scope.spawn(|| -> Result<Vec<(usize, PaperRun)>, PaperError> {
+            .map(|worker| {
+                let core = pinned(worker);
+                let (next, jobs, args, hcm, variant, trajectory) =
+                    (&next, &jobs, &args, &hcm, &variant, &trajectory);
+                scope.spawn(move || -> Result<Vec<(usize, PaperRun)>, PaperError> {
+                    if let Some(core) = core {
+                        core_affinity::set_for_current(core);
+                    }
                     let runtime = tokio::runtime::Builder::new_multi_thread()
                         .worker_threads(1)
                         .enable_all()
@@ -252,10 +265,10 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
                             law,
                             args.duration,
                             mode,
-                            &hcm,
-                            &variant,
+                            hcm,
+                            variant,
                         ))?;
-                        let offline = offline_run(&hcm, &trajectory, case, law, duration, &variant)?;
+                        let offline = offline_run(hcm, trajectory, case, law, duration, variant)?;
                         let run = PaperRun {
                             offline: offline.rmse,
                             offline_split: offline.rmse_before.zip(offline.rmse_after),
