@@ -8,7 +8,8 @@
 //! never mismatched; the PLC's watchdog zeroes the outputs when the host
 //! goes silent for its trip time (on the servo counter), keeps them zero
 //! when it returns (the latch), and gives them back only after the re-arm;
-//! a cycle allocates nothing.
+//! a cycle allocates nothing; an RTI slower than the loop is reported at
+//! set-up (and kept for `status`), never changed.
 
 #[path = "support/counting_alloc.rs"]
 mod counting_alloc;
@@ -19,8 +20,8 @@ use std::time::{Duration, Instant};
 use hcm_gateway::config::{Config, CyclicMode, DpramConfig};
 use hcm_gateway::link::watchdog::TripLimit;
 use hcm_gateway::link::{
-    establish_paced, Connection, CycleOutcome, LinkCycle, LinkError, LinkOutputs, Pacing,
-    RawFeedback,
+    establish_paced, Connection, CycleOutcome, LinkCycle, LinkError, LinkOutputs, LinkSupervisor,
+    Pacing, RawFeedback,
 };
 use sim_umac::{SimConfig, SimHandle, TimingMode};
 
@@ -193,6 +194,33 @@ fn an_rti_slower_than_the_loop_is_reported_and_left_alone() {
     let commissioned = sim_with(TimingMode::Realtime, |c| c.file.timing.i8 = Some(0));
     assert_eq!(warning_at(&commissioned, Duration::from_millis(1)), None);
     commissioned.shutdown();
+}
+
+/// The supervisor keeps the set-up's warning for `status.link_warning`
+/// (the operator core shows it while the link is up).
+#[test]
+fn the_supervisor_keeps_the_rti_warning_for_status() {
+    let sim = sim(TimingMode::Realtime);
+    let config = config_for(&sim);
+    let (supervisor, mut port) =
+        LinkSupervisor::spawn(config.umac.clone(), config.axes.clone(), config.period()).unwrap();
+    let waited = Instant::now();
+    let link = loop {
+        if let Some(link) = port.take() {
+            break link;
+        }
+        assert!(
+            waited.elapsed() < Duration::from_secs(10),
+            "no link: {:?}",
+            supervisor.stats().last_error()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let warning = supervisor.stats().warning().expect("the factory RTI");
+    assert!(warning.contains("set I8 ≤ 1 on the UMAC"), "{warning}");
+    port.give_back(link);
+    supervisor.stop();
+    sim.shutdown();
 }
 
 #[test]
