@@ -5,7 +5,8 @@
 //! identify (`VER`, `CID`, refusing an unknown card), read the servo period
 //! (I10) the watchdog's trip time is converted with, survey every slot it
 //! would write (`survey`: refusing, before any write, to overwrite what is
-//! not its own), in lockstep pacing check that the controller steps its
+//! not its own), in dpram mode with realtime pacing read I8 and warn of an
+//! RTI slower than the loop (`rti`), in lockstep pacing check that the controller steps its
 //! servo clock on `SIM STEP`; then claim its P block (the marker), check
 //! the canary a previous set-up left (a controller that lost it
 //! restarted) and write a new one, define each axis's M-variables and take
