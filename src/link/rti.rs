@@ -88,7 +88,7 @@ impl std::fmt::Display for SlowRti {
                 "the servo clock itself is slower than the loop (raise it, or lower rt.rate_hz)"
             ),
         }?;
-        write!(f, " (docs/operator.md, \"dpram mode\")")
+        write!(f, " (docs/operator.md, \"DPRAM cyclic mode\")")
     }
 }
 
