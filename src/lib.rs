@@ -1,8 +1,8 @@
 //! hcm-gateway: the host-PC daemon of the hybrid conveying mechanism (HCM).
 //!
 //! It speaks the PMAC Ethernet protocol to a UMAC motion controller, closes
-//! the loop over eight servo drives with the ABSMC+NDO controller in a pinned
-//! real-time thread, and serves operators over a local Unix socket.
+//! the loop over eight servo drives with the paper's ABSMC+NDO family of
+//! controllers (shipped: ABSMC+NDO2) in a pinned real-time thread, and serves operators over a local Unix socket.
 
 pub mod commands;
 pub mod config;

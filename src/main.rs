@@ -36,7 +36,7 @@ enum Command {
     Run(hcm_gateway::daemon::run::RunArgs),
     /// Talk to a running daemon over its operator socket.
     Ctl(ctl::CtlArgs),
-    /// Run one dip with ABSMC+NDO against a sim-umac started in-process.
+    /// Run one dip with the shipped law (ABSMC+NDO2) against a sim-umac started in-process.
     Demo(commands::demo::DemoArgs),
     /// Run the paper's simulation case offline and print the RMSE per joint.
     Simulate(commands::simulate::SimulateArgs),

@@ -62,7 +62,7 @@ fn shipped_config_is_valid_and_has_the_papers_gains() {
     assert_eq!(c.rt.rate_hz, 1000);
     assert_eq!(c.axes.len(), 8);
     assert_eq!(c.axes[6].mvar_base(), 700);
-    assert_eq!(c.controller.kind, ControllerKind::AbsmcNdo);
+    assert_eq!(c.controller.kind, ControllerKind::AbsmcNdo2);
     assert_eq!(c.controller.absmc_ndo.observer.p2.0[4], 400.0);
     assert_eq!(c.controller.bc.c3.0[0], 15.0);
     assert_eq!(c.controller.absmc.h.0[5], 3.0);
@@ -495,7 +495,7 @@ fn run_and_check_config_report_every_broken_trajectory_file() {
 fn controller_options_are_configured_validated_and_applied() {
     use hcm_gateway::control::{Adaptation, AlphaDot, ResistiveTerm, Switching};
     let text = shipped_text()
-        .replace("kind = \"absmc-ndo\"", "kind = \"absmc\"")
+        .replace("kind = \"absmc-ndo2\"", "kind = \"absmc\"")
         .replace("resistive_term = \"damped\"", "resistive_term = \"paper\"")
         .replace(
             "alpha_dot = { kind = \"model\", step = 1e-5 }",

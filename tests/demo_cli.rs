@@ -41,7 +41,7 @@ fn demo_runs_a_short_dip_against_its_own_sim_umac_and_prints_json() {
     );
     let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["rt_timing"], "lockstep", "{summary}");
-    assert_eq!(summary["controller"], "ABSMC+NDO", "{summary}");
+    assert_eq!(summary["controller"], "ABSMC+NDO2", "{summary}");
     assert_eq!(summary["cyclic_mode"], "ascii", "{summary}");
     assert_eq!(summary["rate_hz"], 1000, "{summary}");
     // Lockstep runs with the shipped limit (the realtime demo's tolerance

@@ -29,8 +29,15 @@ fn out_of_range_gains_are_refused_and_a_fault_after_a_change_names_it() {
             s["state"] == "idle" && s["link_up"] == true
         })
         .await;
+        // The paper's law, whose gain limits this test knows (the shipped
+        // default is ABSMC+NDO2).
+        c.ok("controller.set", json!({ "controller": "absmc-ndo" }))
+            .await;
         assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
-        let shipped = c.ok("gains.get", json!({})).await["gains"].clone();
+        let shipped = c
+            .ok("gains.get", json!({ "controller": "absmc-ndo" }))
+            .await["gains"]
+            .clone();
 
         let mut absurd = shipped.clone();
         absurd["sliding"]["c1"][0] = json!(1e300);
@@ -63,7 +70,11 @@ fn out_of_range_gains_are_refused_and_a_fault_after_a_change_names_it() {
         let s = c.ok("status", json!({})).await;
         assert_eq!(s["state"], "enabled", "{s}");
         assert!(s["fault"].is_null(), "{s}");
-        assert_eq!(c.ok("gains.get", json!({})).await["gains"], shipped);
+        assert_eq!(
+            c.ok("gains.get", json!({ "controller": "absmc-ndo" }))
+                .await["gains"],
+            shipped
+        );
 
         // Within the bounds (c1 of l1 doubled), while idle: accepted.
         assert_eq!(c.ok("disable", json!({})).await["state"], "idle");

@@ -83,12 +83,12 @@ async fn socket_is_created_with_mode_0660_and_every_method_works() {
         "running"
     );
     let gains = c.ok("gains.get", json!({})).await;
-    assert_eq!(gains["controller"], "absmc-ndo");
-    assert_eq!(gains["gains"]["observer"]["p2"][0], 600.0);
+    assert_eq!(gains["controller"], "absmc-ndo2");
+    assert_eq!(gains["gains"]["observer"]["p2"][0], 150.0);
     let (code, msg) = c
         .err(
             "gains.set",
-            json!({ "controller": "absmc-ndo", "gains": gains["gains"] }),
+            json!({ "controller": "absmc-ndo2", "gains": gains["gains"] }),
         )
         .await;
     assert_eq!(code, -32000, "{msg}");

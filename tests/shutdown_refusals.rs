@@ -33,7 +33,9 @@ async fn every_state_change_is_refused_once_shutdown_has_begun() {
     tokio::spawn(server.serve(std::future::pending()));
     let mut c = Client::connect(&path).await;
     assert_eq!(c.ok("enable", json!({})).await["state"], "enabled");
-    let gains = c.ok("gains.get", json!({})).await;
+    let gains = c
+        .ok("gains.get", json!({ "controller": "absmc-ndo" }))
+        .await;
 
     core.begin_shutdown();
     for (method, params) in [

@@ -25,6 +25,14 @@ use hcm_model::{HcmConfig, Plant, PlantOptions, Scaling, Trajectory, Vector, AXE
 const PHI1: usize = 4;
 const PHI2: usize = 5;
 
+/// The paper's ABSMC+NDO (the daemon's default is ABSMC+NDO2).
+fn absmc_ndo() -> ControllerSettings {
+    ControllerSettings {
+        kind: hcm_gateway::control::Law::AbsmcNdo,
+        ..ControllerSettings::default()
+    }
+}
+
 /// Largest |φ1 − φ2| (true, rad) in each 50 ms window, and the largest |u|.
 struct Run {
     envelope: Vec<f64>,
@@ -37,7 +45,7 @@ struct Run {
 /// last voltage and the next sample comes that much later.
 fn hold_with_twist(rate_hz: f64, twist: f64, miss_every: Option<usize>, seconds: f64) -> Run {
     hold_with_twist_using(
-        &ControllerSettings::default(),
+        &absmc_ndo(),
         EstimatorConfig::default(),
         rate_hz,
         twist,
@@ -160,7 +168,7 @@ fn the_wheels_twist_dies_out_at_500_hz_with_an_800_rad_s_estimator() {
     let twist = 2e-3;
     assert_damped(
         &hold_with_twist_using(
-            &ControllerSettings::default(),
+            &absmc_ndo(),
             EstimatorConfig { bandwidth: 800.0 },
             500.0,
             twist,
@@ -182,7 +190,7 @@ fn the_wheels_twist_dies_out_at_1_khz_with_the_ascii_output_delay() {
     let twist = 2e-3;
     assert_damped(
         &hold_with_twist_using(
-            &ControllerSettings::default(),
+            &absmc_ndo(),
             EstimatorConfig::default(),
             1000.0,
             twist,
@@ -204,7 +212,7 @@ fn the_wheels_twist_dies_out_at_1_khz_with_the_ascii_output_delay() {
 /// anti-phase part over the injected one: a positive gain ≥ 1 means a
 /// period-2 oscillation regenerates itself.
 fn nyquist_gain(rate_hz: f64, estimator: EstimatorConfig) -> f64 {
-    nyquist_gain_of(rate_hz, estimator, &ControllerSettings::default(), 0)
+    nyquist_gain_of(rate_hz, estimator, &absmc_ndo(), 0)
 }
 
 /// [`nyquist_gain`] for any law (`settings`), with the output reaching the
@@ -325,14 +333,8 @@ fn absmc_ndo2_keeps_the_nyquist_loop_gain_below_one_at_500_hz() {
         nyquist_gain_of(500.0, EstimatorConfig::default(), &settings, delay)
     };
     let (lockstep, delayed, uncompensated) = (ndo2(0, 0), ndo2(1, 1), ndo2(0, 1));
-    let paper = |delay: usize| {
-        nyquist_gain_of(
-            500.0,
-            EstimatorConfig::default(),
-            &ControllerSettings::default(),
-            delay,
-        )
-    };
+    let paper =
+        |delay: usize| nyquist_gain_of(500.0, EstimatorConfig::default(), &absmc_ndo(), delay);
     let (paper_lockstep, paper_delayed) = (paper(0), paper(1));
     eprintln!(
         "Nyquist loop gain at 500 Hz, 400 rad/s: ABSMC+NDO2 no delay {lockstep:.3}, \

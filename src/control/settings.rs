@@ -51,7 +51,7 @@ pub struct ControllerSettings {
 }
 
 fn default_kind() -> Law {
-    Law::AbsmcNdo
+    Law::AbsmcNdo2
 }
 
 fn default_true() -> bool {
@@ -267,9 +267,11 @@ mod tests {
             assert_eq!(s.gains(law), paper_hcm(law));
         }
         let (six, travel) = s.configs(48.0);
-        let reference = ControllerConfig::new(paper_hcm(Law::AbsmcNdo), PerJoint::splat(48.0));
+        // The default law is ABSMC+NDO2 (since 2026-12-25).
+        assert_eq!(s.kind, Law::AbsmcNdo2);
+        let reference = ControllerConfig::new(paper_hcm(Law::AbsmcNdo2), PerJoint::splat(48.0));
         assert_eq!(six, reference);
-        assert_eq!(travel.gains, single_joint(&paper_hcm(Law::AbsmcNdo), 0));
+        assert_eq!(travel.gains, single_joint(&paper_hcm(Law::AbsmcNdo2), 0));
         assert!(s.errors().is_empty());
     }
 

@@ -50,8 +50,8 @@ pub struct DemoArgs {
     /// every run is the same run, whatever else the host is doing.
     #[arg(long, hide = true)]
     pub lockstep: bool,
-    /// Run this law instead of the shipped configuration's (e.g.
-    /// absmc-ndo2).
+    /// Run this law instead of the shipped configuration's ABSMC+NDO2
+    /// (e.g. absmc-ndo, the paper's).
     #[arg(long, value_enum)]
     pub controller: Option<LawArg>,
     /// ABSMC+NDO2's prediction horizon beyond the hold, in periods
