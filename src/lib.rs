@@ -2,7 +2,8 @@
 //!
 //! It speaks the PMAC Ethernet protocol to a UMAC motion controller, closes
 //! the loop over eight servo drives with the paper's ABSMC+NDO family of
-//! controllers (shipped: ABSMC+NDO2) in a pinned real-time thread, and serves operators over a local Unix socket.
+//! controllers (shipped: ABSMC+NDO2) in a pinned real-time thread, and
+//! serves operators over a local Unix socket.
 
 pub mod commands;
 pub mod config;
