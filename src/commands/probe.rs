@@ -74,8 +74,6 @@ pub const EXCHANGE_SHARE: f64 = 0.6;
 pub const RATES_HZ: [u32; 4] = [2000, 1000, 500, 250];
 /// How long the servo counter is watched to measure its rate.
 const CLOCK_WINDOW: Duration = Duration::from_millis(200);
-/// I10 is the servo period in units of 1/8388608 ms.
-const I10_PER_MS: f64 = 8_388_608.0;
 
 /// The probe's findings.
 #[derive(Debug, Clone, Serialize)]
@@ -354,13 +352,13 @@ pub fn probe(address: &str, config: &Config, samples: usize) -> Result<ProbeRepo
 
     let values = integers(&mut conn, "I10 I8 I7 I24 I4904 RHY:$00003F", timeout)?;
     let [i10, i8, i7, i24, i4904, y3f] = [0, 1, 2, 3, 4, 5].map(|k| values[k]);
-    let servo_hz = I10_PER_MS * 1000.0 / f64::from(i10.max(1));
+    let rti = RtiTiming { i10, i8 };
     report.timing = Some(TimingReport {
         i10,
         i8,
         i7,
-        servo_hz,
-        rti_hz: servo_hz / f64::from(i8 + 1),
+        servo_hz: rti.servo_hz(),
+        rti_hz: rti.rti_hz(),
         servo_counter_hz: servo_counter_hz(&mut conn, timeout)?,
         servo_counter_window_ms: CLOCK_WINDOW.as_millis() as u64,
     });
@@ -441,7 +439,7 @@ pub fn probe(address: &str, config: &Config, samples: usize) -> Result<ProbeRepo
     };
     report.dpram = Some(dpram);
     let mut recommendation = recommend(&ascii, dpram_stats.as_ref());
-    recommendation.rti = rti_advice(&recommendation, RtiTiming { i10, i8 });
+    recommendation.rti = rti_advice(&recommendation, rti);
     report.recommendation = Some(recommendation);
     report.round_trip = Some(RoundTrips {
         ascii,

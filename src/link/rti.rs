@@ -39,7 +39,7 @@ pub struct SlowRti {
 impl RtiTiming {
     /// The servo rate (Hz).
     pub fn servo_hz(&self) -> f64 {
-        8_388_608.0 / f64::from(self.i10.max(1)) * 1000.0
+        super::watchdog::I10_PER_MS * 1000.0 / f64::from(self.i10.max(1))
     }
 
     /// The RTI's rate (Hz).

@@ -32,7 +32,7 @@ pub const ALIVE_LIMIT_MS: u64 = 20;
 /// The servo counter's modulus (24 bits).
 const CLOCK_WRAP: u32 = 1 << 24;
 /// I10 is the servo period in units of 1/8388608 ms.
-const I10_PER_MS: f64 = 8_388_608.0;
+pub(crate) const I10_PER_MS: f64 = 8_388_608.0;
 
 /// The watchdog's trip limit on one controller: `trip_ms` converted to
 /// whole servo cycles of its servo period (I10, read at set-up).
