@@ -1,7 +1,8 @@
-//! The offline closed loop: the model's true plant (RK4, 10 kHz), its
-//! sensors (encoder counts, ADC and DAC quantisation) and desired trajectory,
-//! the state estimator, and the backstepping controllers — the 6-DOF law on
-//! axes 1–6 and the same law with `N = 1` on each travel axis (7, 8).
+//! The offline closed loop: the model's true plant (RK4 at
+//! `plant.plant_rate_hz`), its sensors (encoder counts, ADC and DAC
+//! quantisation) and desired trajectory, the state estimator, and the
+//! backstepping controllers — the 6-DOF law on axes 1–6 and the same law
+//! with `N = 1` on each travel axis (7, 8).
 //!
 //! One cycle at `t_k`: sample the true state through the sensors, estimate
 //! velocities, evaluate the trajectory, step the controllers, quantise the

@@ -3,8 +3,9 @@
 //! one evaluation of M, C and G of the 6-DOF mechanism (with M alone as the
 //! baseline), and one trajectory evaluation.
 //!
-//! Run: `cargo bench -p hcm-model --bench plant`. At 10 kHz the simulation
-//! speed factor is 100 µs divided by the time per RK4 step.
+//! Run: `cargo bench -p hcm-model --bench plant`. The simulation speed
+//! factor is the configured step (500 µs at 2 kHz) divided by the time per
+//! RK4 step.
 
 use std::hint::black_box;
 

@@ -37,7 +37,7 @@ fn shipped_file_holds_tables_1_and_2() {
     assert_eq!(c.plant.deviation, 0.1);
     assert_eq!(
         (c.plant.plant_rate_hz, c.plant.control_rate_hz),
-        (10_000.0, 1_000.0)
+        (2_000.0, 1_000.0)
     );
     assert_eq!(c.disturbance.friction_coulomb, [2.0; 8]);
     assert_eq!(c.disturbance.fluid_amplitude, 100.0);
@@ -229,7 +229,7 @@ fn impossible_values_are_named() {
         ("m_l2 = 10.0", "m_l2 = -1.0", "mechanism.m_l2"),
         ("deviation = 0.1", "deviation = 1.5", "plant.deviation"),
         (
-            "plant_rate_hz = 10000.0",
+            "plant_rate_hz = 2000.0",
             "plant_rate_hz = 2500.5",
             "plant.plant_rate_hz",
         ),

@@ -30,7 +30,7 @@ fn mechanical_energy(plant: &Plant, config: &HcmConfig) -> f64 {
     e
 }
 
-/// Runs the unforced, frictionless plant for 10 s at the configured 10 kHz
+/// Runs the unforced, frictionless plant for 10 s at the configured RK4 step
 /// and returns the largest energy drift relative to the energy available
 /// for motion (E(0) minus the potential's minimum: all sides aligned at full
 /// depth, payload hanging down).
@@ -98,13 +98,78 @@ fn energy_is_conserved_with_resolved_tie_modes() {
 #[test]
 fn strongly_excited_stiff_ties_lose_only_rk4_numerical_damping() {
     // The shipped stiff ties, strongly excited by the asymmetric start (most
-    // of the energy sits in the tie springs). RK4 keeps a fraction
+    // of the energy sits in the tie springs), integrated at 10 kHz: this
+    // checks M, C and G, not the shipped step. RK4 keeps a fraction
     // 1 − (ωh)⁶/72 of a mode's energy per step: for the 112 Hz torsion mode
     // that is ≈ 1.6e-4 over 10 s at 10 kHz, so a drift of a few 1e-5 is
     // the integrator, not the model. This is why the 1e-6 tests above either
-    // soften the ties or start the sides aligned.
-    let drift = energy_drift(&unforced(HcmConfig::shipped()), asymmetric_state());
+    // soften the ties or start the sides aligned. What the shipped, coarser
+    // step does to the tie modes is the next test's.
+    let mut config = unforced(HcmConfig::shipped());
+    config.plant.plant_rate_hz = 10_000.0;
+    let drift = energy_drift(&config, asymmetric_state());
     assert!(drift < 1e-4, "relative energy drift {drift:e} over 10 s");
+}
+
+#[test]
+fn the_shipped_step_damps_the_torsion_tie_mode_far_below_any_structure() {
+    // At the shipped RK4 step the stiffest mode, the ties' torsion at
+    // ≈ 112 Hz, has ωh ≈ 0.35 (2 kHz): RK4 removes (ωh)⁶/72 of its energy a
+    // step, an equivalent damping ratio ζ = (ωh)⁵/144 ≈ 4e-5. A welded steel
+    // frame damps at ζ ≥ 2e-3, so the integrator's share must stay below
+    // 1e-4: the mode is then as undamped as the model says it is. (At a
+    // 1 kHz step ζ would be 1.2e-3 and this fails.) The wheels start
+    // twisted against each other, at rest, with the sides aligned: the
+    // twist's spring energy is nearly all in that mode.
+    let config = unforced(HcmConfig::shipped());
+    let mut plant = Plant::new(&config, quiet(0.0));
+    let model = HcmDynamics::from_config(&config);
+    let untwisted = [0.02, -0.01, 0.02, -0.01, 0.3, 0.3];
+    let mut twisted = untwisted;
+    twisted[4] += 1e-3;
+    twisted[5] -= 1e-3;
+    let q6 = |q: &[f64; 6]| Vector::<6>::from_column_slice(q);
+    let tie_energy =
+        model.potential_energy(&q6(&twisted)) - model.potential_energy(&q6(&untwisted));
+    assert!(
+        tie_energy > 1e-3,
+        "the twist must load the tie ({tie_energy} J)"
+    );
+    let mut q = Vector::<AXES>::zeros();
+    q.fixed_rows_mut::<6>(0).copy_from(&q6(&twisted));
+    plant.set_state(PlantState {
+        q,
+        ..PlantState::default()
+    });
+    let e0 = mechanical_energy(&plant, &config);
+    // Sampled at the RK4 step: the twist's sign changes give the frequency.
+    let step = 1.0 / config.plant.plant_rate_hz;
+    let seconds = 1.0;
+    let steps = (seconds / step).round() as usize;
+    let twist = |p: &Plant| p.state().q[4] - p.state().q[5];
+    let mut crossings = 0;
+    let mut last = twist(&plant);
+    for k in 0..steps {
+        plant.advance(&[0.0; AXES], k as f64 * step, step);
+        let now = twist(&plant);
+        if now.signum() != last.signum() {
+            crossings += 1;
+        }
+        last = now;
+    }
+    let hz = f64::from(crossings) / 2.0 / seconds;
+    assert!(
+        (80.0..150.0).contains(&hz),
+        "the twist oscillates in the torsion mode ({hz} Hz)"
+    );
+    let lost = (e0 - mechanical_energy(&plant, &config)).max(0.0);
+    let retained = 1.0 - lost / tie_energy;
+    let omega = 2.0 * std::f64::consts::PI * hz;
+    let zeta = -retained.ln() / (2.0 * omega * seconds);
+    eprintln!(
+        "torsion mode {hz} Hz: {retained:.4} of its energy kept over {seconds} s, ζ ≈ {zeta:.2e}"
+    );
+    assert!(zeta < 1e-4, "numerical damping ζ {zeta:e} at {hz} Hz");
 }
 
 #[test]
@@ -277,6 +342,85 @@ fn hard_stop_holds_an_axis_driven_into_it() {
     );
 }
 
+/// Deepest penetration of the first of `axes` into its upper hard stop and
+/// its speed at the end, the axes starting `gap` short of their stops at
+/// `speed` and driven into them at `push` volts (the other motors hold
+/// against gravity), integrated at RK4 steps of `step`. The left and right
+/// axes of a pair move together: the ties (1e7 N/m, 3e4 N·m/rad) would
+/// hold one side against the other.
+fn contact(
+    config: &HcmConfig,
+    axes: &[usize],
+    (gap, speed, push): (f64, f64, f64),
+    step: f64,
+) -> (f64, f64) {
+    let mut config = config.clone();
+    config.plant.plant_rate_hz = 1.0 / step;
+    let mut plant = Plant::new(
+        &config,
+        PlantOptions {
+            disturbance_on_at: f64::INFINITY,
+            ..PlantOptions::from_config(&config)
+        },
+    );
+    let stop = |k: usize| config.limits.upper[k] + config.limits.hard_stop_overtravel[k];
+    let mut q = Vector::<AXES>::zeros();
+    for &k in axes {
+        q[k] = stop(k) - gap;
+    }
+    let mut x = plant.rest_state(&q);
+    for &k in axes {
+        x.qd[k] = speed;
+    }
+    plant.set_state(x);
+    let r = plant.true_hcm().motors().resistance;
+    let mut u: [f64; AXES] = std::array::from_fn(|k| if k < 6 { r[k] * x.i[k] } else { 0.0 });
+    for &k in axes {
+        u[k] += push;
+    }
+    let first = axes[0];
+    let mut deepest: f64 = 0.0;
+    // 0.2 s in 1 ms holds, as the loop applies them.
+    for k in 0..200 {
+        plant.advance(&u, k as f64 * 1e-3, 1e-3);
+        deepest = deepest.max(plant.state().q[first] - stop(first));
+    }
+    (deepest, plant.state().qd[first])
+}
+
+#[test]
+fn hard_stop_contact_at_the_shipped_step_matches_a_fine_step() {
+    // The stops are stiff springs (1e6 N/m on a slider and a travel axis,
+    // 1e4 N·m/rad on a wheel) switched on at contact: a coarse step could
+    // misplace the impact. Sliders, wheels and a travel axis each hit their
+    // stops at a commissioning speed, driven on into them; the penetration
+    // and the speed at the end at the shipped step agree with a 20× finer one.
+    let config = HcmConfig::shipped();
+    let shipped = 1.0 / config.plant.plant_rate_hz;
+    let cases: [(&[usize], (f64, f64, f64)); 3] = [
+        (&[0, 2], (1e-3, 0.1, 24.0)),
+        (&[4, 5], (1e-2, 1.0, 24.0)),
+        (&[6], (1e-3, 0.2, 24.0)),
+    ];
+    for (axes, approach) in cases {
+        let speed = approach.1;
+        let (deep, after) = contact(&config, axes, approach, shipped);
+        let (fine_deep, fine_after) = contact(&config, axes, approach, shipped / 20.0);
+        eprintln!(
+            "axes {axes:?}: penetration {deep:.4e} (fine {fine_deep:.4e}), speed at the end {after:.4e} (fine {fine_after:.4e})"
+        );
+        assert!(fine_deep > 0.0, "axes {axes:?} must reach their stops");
+        assert!(
+            (deep / fine_deep - 1.0).abs() < 0.02,
+            "axes {axes:?}: penetration {deep:e} against {fine_deep:e} at the fine step"
+        );
+        assert!(
+            (after - fine_after).abs() < 0.02 * speed,
+            "axes {axes:?}: speed at the end {after:e} against {fine_after:e} at the fine step"
+        );
+    }
+}
+
 #[test]
 fn amplifier_clamps_the_voltage() {
     let config = HcmConfig::shipped();
@@ -358,7 +502,7 @@ fn electromechanical_power_balances_with_si_consistent_motors() {
     // quadrature of the power, O((h/τ)²) with τ = L/R ≈ 1.75 ms, is far
     // below the bound (at 100 µs steps the error is 1.6e-4 of the energy
     // exchanged, at 10 µs 1.6e-6: it falls as h², so it is the quadrature).
-    let step = 0.1 / config.plant.plant_rate_hz;
+    let step = 1e-5;
     let mut supplied = 0.0;
     let mut throughput = 0.0;
     let mut worst: f64 = 0.0;
