@@ -144,6 +144,29 @@ pub enum PaperError {
     Noise(f64),
 }
 
+/// One unit of `paper`'s work queue: run `n` of the requested (case, law)
+/// pairs over the wire, or its offline twin.
+#[derive(Debug, Clone, Copy)]
+enum Job {
+    Wire(usize),
+    Offline(usize),
+}
+
+impl Job {
+    /// The (case, law) pair it belongs to.
+    fn run(self) -> usize {
+        match self {
+            Job::Wire(n) | Job::Offline(n) => n,
+        }
+    }
+}
+
+/// What a [`Job`] produced.
+enum JobResult {
+    Wire(Box<PaperRun>),
+    Offline(Offline),
+}
+
 /// The offline run `paper` compares the wire's with.
 struct Offline {
     rmse: [f64; hcm_model::AXES],
@@ -219,9 +242,17 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
             return Err(PaperError::Noise(noise.sigma));
         }
     }
-    let jobs: Vec<(Case, Law)> = cases
+    let runs_wanted: Vec<(Case, Law)> = cases
         .iter()
         .flat_map(|&case| laws.iter().map(move |&law| (case, law)))
+        .collect();
+    // The queue: every wire run, then every offline twin. A wire run takes
+    // 4-8 times its twin's time, so the twins, queued last, fill in while
+    // the other worker finishes its last wire run (longest first keeps the
+    // cores busy to the end).
+    let jobs: Vec<Job> = (0..runs_wanted.len())
+        .map(Job::Wire)
+        .chain((0..runs_wanted.len()).map(Job::Offline))
         .collect();
     let mode = args.cyclic_mode.map(CyclicMode::from);
     // Each run is its own sim-umac and gateway in lockstep (deterministic
@@ -229,7 +260,7 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
     let workers = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .min(jobs.len())
+        .min(runs_wanted.len())
         .max(1);
     let next = std::sync::atomic::AtomicUsize::new(0);
     // A run is a ping-pong between its loop thread and its sim-umac: on one
@@ -239,13 +270,14 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
     // is pinned.
     let cores = core_affinity::get_core_ids().unwrap_or_default();
     let pinned = |worker: usize| (workers <= cores.len()).then(|| cores[worker]);
-    let results: Vec<Result<Vec<(usize, PaperRun)>, PaperError>> = std::thread::scope(|scope| {
+    type Done = Vec<(Job, JobResult)>;
+    let results: Vec<Result<Done, PaperError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..workers)
             .map(|worker| {
                 let core = pinned(worker);
-                let (next, jobs, args, hcm, variant, trajectory) =
-                    (&next, &jobs, &args, &hcm, &variant, &trajectory);
-                scope.spawn(move || -> Result<Vec<(usize, PaperRun)>, PaperError> {
+                let (next, jobs, runs_wanted, args, hcm, variant, trajectory) =
+                    (&next, &jobs, &runs_wanted, &args, &hcm, &variant, &trajectory);
+                scope.spawn(move || -> Result<Done, PaperError> {
                     if let Some(core) = core {
                         core_affinity::set_for_current(core);
                     }
@@ -257,35 +289,44 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
                     let mut done = Vec::new();
                     loop {
                         let index = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(&(case, law)) = jobs.get(index) else {
+                        let Some(&job) = jobs.get(index) else {
                             return Ok(done);
                         };
-                        let wire = runtime.block_on(wire::run_over_the_wire(
-                            case,
-                            law,
-                            args.duration,
-                            mode,
-                            hcm,
-                            variant,
-                        ))?;
-                        let offline = offline_run(hcm, trajectory, case, law, duration, variant)?;
-                        let run = PaperRun {
-                            offline: offline.rmse,
-                            offline_split: offline.rmse_before.zip(offline.rmse_after),
-                            offline_wall_s: offline.wall_s,
-                            ..wire
+                        let (case, law) = runs_wanted[job.run()];
+                        let result = match job {
+                            Job::Wire(_) => {
+                                let wire = runtime.block_on(wire::run_over_the_wire(
+                                    case,
+                                    law,
+                                    args.duration,
+                                    mode,
+                                    hcm,
+                                    variant,
+                                ))?;
+                                eprintln!(
+                                    "paper: case {} {:<10} over the wire: l1 {:.3e} m, {} cycles, {:.1} s",
+                                    case.number(),
+                                    law.display_name(),
+                                    wire.wire[0],
+                                    wire.cycles,
+                                    wire.wall_s,
+                                );
+                                JobResult::Wire(Box::new(wire))
+                            }
+                            Job::Offline(_) => {
+                                let offline =
+                                    offline_run(hcm, trajectory, case, law, duration, variant)?;
+                                eprintln!(
+                                    "paper: case {} {:<10} offline:       l1 {:.3e} m, {:.1} s",
+                                    case.number(),
+                                    law.display_name(),
+                                    offline.rmse[0],
+                                    offline.wall_s,
+                                );
+                                JobResult::Offline(offline)
+                            }
                         };
-                        eprintln!(
-                            "paper: case {} {:<10} l1 {:.3e} m (offline {:.3e}), {} cycles, wire {:.1} s, offline {:.1} s",
-                            case.number(),
-                            law.display_name(),
-                            run.wire[0],
-                            run.offline[0],
-                            run.cycles,
-                            run.wall_s,
-                            run.offline_wall_s,
-                        );
-                        done.push((index, run));
+                        done.push((job, result));
                     }
                 })
             })
@@ -295,12 +336,30 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
             .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
             .collect()
     });
-    let mut indexed = Vec::new();
+    let mut wires: Vec<Option<PaperRun>> = runs_wanted.iter().map(|_| None).collect();
+    let mut offlines: Vec<Option<Offline>> = runs_wanted.iter().map(|_| None).collect();
     for result in results {
-        indexed.extend(result?);
+        for (job, done) in result? {
+            match done {
+                JobResult::Wire(run) => wires[job.run()] = Some(*run),
+                JobResult::Offline(offline) => offlines[job.run()] = Some(offline),
+            }
+        }
     }
-    indexed.sort_by_key(|(index, _)| *index);
-    let runs: Vec<PaperRun> = indexed.into_iter().map(|(_, run)| run).collect();
+    // Every job ran (a worker that failed returned its error above).
+    let runs: Vec<PaperRun> = wires
+        .into_iter()
+        .zip(offlines)
+        .filter_map(|(wire, offline)| {
+            let (wire, offline) = (wire?, offline?);
+            Some(PaperRun {
+                offline: offline.rmse,
+                offline_split: offline.rmse_before.zip(offline.rmse_after),
+                offline_wall_s: offline.wall_s,
+                ..wire
+            })
+        })
+        .collect();
     let mut files = Vec::new();
     if !args.no_figures {
         let started = std::time::Instant::now();
