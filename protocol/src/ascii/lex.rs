@@ -69,6 +69,22 @@ pub enum Tok {
     Other(char),
 }
 
+/// The value of a decimal literal (`digits` with an optional fraction, as
+/// the lexer found it). Integers of up to 18 digits are summed exactly in
+/// a `u64` and rounded once to `f64`, which is what parsing them as `f64`
+/// gives (both round the same exact integer correctly) at a fraction of
+/// the cost: a cyclic line is mostly such integers. Everything else is
+/// parsed.
+fn number_value(digits: &str, int: bool) -> f64 {
+    if int && digits.len() <= 18 {
+        let exact = digits
+            .bytes()
+            .fold(0u64, |acc, d| acc * 10 + u64::from(d - b'0'));
+        return exact as f64;
+    }
+    digits.parse().unwrap_or(0.0)
+}
+
 /// Split `line` into tokens.
 pub fn tokenize(line: &str) -> Vec<Token> {
     let bytes = line.as_bytes();
@@ -102,7 +118,7 @@ pub fn tokenize(line: &str) -> Vec<Token> {
                     i += 1;
                 }
             }
-            let value = line[start..i].parse().unwrap_or(0.0);
+            let value = number_value(&line[start..i], int);
             Tok::Num { value, int }
         } else if c == b'$' {
             if peek(i + 1) == b'$' && peek(i + 2) == b'$' {
@@ -185,6 +201,29 @@ pub fn tokenize(line: &str) -> Vec<Token> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn integer_literals_have_the_value_parsing_gives() {
+        for text in [
+            "0",
+            "7",
+            "007",
+            "1407514",
+            "8388607",
+            "9007199254740993",
+            "123456789012345678",
+            "1234567890123456789",
+            "99999999999999999999999",
+        ] {
+            let parsed: f64 = text.parse().unwrap();
+            assert_eq!(
+                number_value(text, true).to_bits(),
+                parsed.to_bits(),
+                "{text}"
+            );
+        }
+        assert_eq!(number_value("2.5", false), 2.5);
+    }
 
     fn kinds(line: &str) -> Vec<Tok> {
         tokenize(line).into_iter().map(|t| t.kind).collect()
