@@ -1,6 +1,8 @@
 //! Tokens of the Turbo PMAC command and PLC language. Case-insensitive,
 //! whitespace between tokens ignored, `;` starts a comment to the end of the line.
 
+use compact_str::CompactString;
+
 /// One token with its byte offset in the line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Token {
@@ -21,8 +23,9 @@ pub enum Tok {
         /// Written as an integer.
         int: bool,
     },
-    /// A run of letters, upper-cased.
-    Word(String),
+    /// A run of letters, upper-cased (inline up to 24 bytes: a cyclic line's
+    /// 45 `M`s and `P`s allocate nothing).
+    Word(CompactString),
     /// `#`
     Hash,
     /// `=`
@@ -105,7 +108,9 @@ pub fn tokenize(line: &str) -> Vec<Token> {
             while i < bytes.len() && bytes[i].is_ascii_alphabetic() {
                 i += 1;
             }
-            Tok::Word(line[start..i].to_ascii_uppercase())
+            let mut word = CompactString::from(&line[start..i]);
+            word.make_ascii_uppercase();
+            Tok::Word(word)
         } else if c.is_ascii_digit() || (c == b'.' && peek(i + 1).is_ascii_digit()) {
             while i < bytes.len() && bytes[i].is_ascii_digit() {
                 i += 1;

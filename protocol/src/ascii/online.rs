@@ -311,7 +311,9 @@ impl Parser<'_> {
                     if matches!(self.peek(), Some(Tok::Num { .. })) {
                         self.integer("a buffer number")?;
                     }
-                    Ok(Command::Open { buffer })
+                    Ok(Command::Open {
+                        buffer: buffer.into_string(),
+                    })
                 }
                 _ => {
                     self.at -= 1;
@@ -477,7 +479,13 @@ impl Parser<'_> {
                         }
                     }
                 }
-                Ok(Command::Define(vars, Target::Address { space, address }))
+                Ok(Command::Define(
+                    vars,
+                    Target::Address {
+                        space: space.to_string(),
+                        address,
+                    },
+                ))
             }
             // Another command follows: `M5-> M6`.
             Some(Tok::Word(w))
