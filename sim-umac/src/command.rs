@@ -119,11 +119,29 @@ pub struct Reply<'a> {
 impl Reply<'_> {
     /// One reply line.
     pub fn line(&mut self, text: &str) {
+        self.begin();
+        self.out.push_str(text);
+        self.out.push('\r');
+    }
+
+    /// One reply line holding a number, as [`format::number`] prints it.
+    pub fn number(&mut self, v: f64) {
+        self.begin();
+        format::push_number(self.out, v);
+        self.out.push('\r');
+    }
+
+    /// One reply line holding an address, as [`format::hex`] prints it.
+    fn hex(&mut self, v: f64) {
+        self.begin();
+        format::push_hex(self.out, v);
+        self.out.push('\r');
+    }
+
+    fn begin(&mut self) {
         if self.i3 & 1 == 1 {
             self.out.push('\n');
         }
-        self.out.push_str(text);
-        self.out.push('\r');
     }
 }
 
@@ -554,7 +572,33 @@ fn plc_list(c: &mut Cursor<'_>) -> Result<Vec<usize>, PmacError> {
 }
 
 /// A variable list: `P1`, `P1..3`, `M101,8,100`.
-fn var_list(c: &mut Cursor<'_>) -> Result<Vec<VarRef>, PmacError> {
+/// The variables one command names: `M105`, `M105..112`, `M105,8` or
+/// `M105,8,100` (count and step).
+#[derive(Debug, Clone, Copy)]
+struct VarList {
+    first: VarRef,
+    count: u32,
+    step: u32,
+}
+
+impl VarList {
+    /// Each variable named, with Qn mapped to coordinate system `cs`'s
+    /// register among the 8192.
+    fn in_cs(self, cs: usize) -> impl Iterator<Item = VarRef> {
+        (0..self.count).map(move |k| {
+            let index = self.first.index + (k * self.step) as u16;
+            match self.first.kind {
+                VarKind::Q => VarRef {
+                    kind: VarKind::Q,
+                    index: q_register(cs, usize::from(index)) as u16,
+                },
+                kind => VarRef { kind, index },
+            }
+        })
+    }
+}
+
+fn var_list(c: &mut Cursor<'_>) -> Result<VarList, PmacError> {
     let at = c.offset();
     let first = c.var_ref()?.ok_or_else(|| c.error("expected a variable"))?;
     let (count, step) = if c.eat(&Tok::DotDot) {
@@ -585,12 +629,7 @@ fn var_list(c: &mut Cursor<'_>) -> Result<Vec<VarRef>, PmacError> {
             ),
         ));
     }
-    Ok((0..count)
-        .map(|k| VarRef {
-            kind: first.kind,
-            index: first.index + (k * step) as u16,
-        })
-        .collect())
+    Ok(VarList { first, count, step })
 }
 
 fn variable_command(
@@ -600,19 +639,9 @@ fn variable_command(
     reply: &mut Reply<'_>,
 ) -> Result<(), PmacError> {
     let at = c.offset();
-    let vars = var_list(c)?;
-    let kind = vars[0].kind;
-    // Qn of this coordinate system is one of the 8192 Q-registers.
-    let vars: Vec<VarRef> = vars
-        .into_iter()
-        .map(|v| match v.kind {
-            VarKind::Q => VarRef {
-                kind: VarKind::Q,
-                index: q_register(cs, usize::from(v.index)) as u16,
-            },
-            _ => v,
-        })
-        .collect();
+    let list = var_list(c)?;
+    let kind = list.first.kind;
+    let vars = list.in_cs(cs);
     if c.eat(&Tok::Eq) {
         let expr_at = c.offset();
         let expr = Expr::parse(c)?;
@@ -680,11 +709,10 @@ fn variable_command(
     }
     for var in vars {
         let value = controller.core.get(var);
-        let text = match var.kind {
-            VarKind::I if is_hex_ivar(usize::from(var.index)) => format::hex(value),
-            _ => format::number(value),
-        };
-        reply.line(&text);
+        match var.kind {
+            VarKind::I if is_hex_ivar(usize::from(var.index)) => reply.hex(value),
+            _ => reply.number(value),
+        }
     }
     Ok(())
 }
@@ -845,11 +873,9 @@ fn motor_command(
     let motor = &mut controller.motors[n - 1];
     let mem = &mut controller.core.mem;
     match word {
-        "P" => reply.line(&format::number(motor.position as f64)),
-        "V" => reply.line(&format::number(
-            (motor.velocity / period_ms * 1000.0).round() / 1000.0,
-        )),
-        "F" => reply.line(&format::number(motor.following_error())),
+        "P" => reply.number(motor.position as f64),
+        "V" => reply.number((motor.velocity / period_ms * 1000.0).round() / 1000.0),
+        "F" => reply.number(motor.following_error()),
         "K" => motor.kill(mem, n),
         "J" => {
             if !c.eat(&Tok::Slash) {

@@ -23,7 +23,6 @@ use crate::config::{SimConfig, TaskModel, TurboTiming};
 use crate::error::{PmacError, ERR_RUNNING};
 use crate::expr::Cursor;
 use crate::faults::{FaultCommand, Faults};
-use crate::format;
 use crate::memory::{flag, Memory};
 use crate::pmac::Controller;
 use hcm_model::seeded::GaussianNoise;
@@ -681,7 +680,7 @@ impl Target for Machine {
             }
             self.step(u64::from(n));
         } else if c.eat_word("TIME") {
-            reply.line(&format::number(self.time()));
+            reply.number(self.time());
         } else if c.eat_word("CYCLES") {
             reply.line(&self.controller.cycles().to_string());
         } else if c.eat_word("STATE") {
