@@ -91,7 +91,9 @@ fn number_value(digits: &str, int: bool) -> f64 {
 /// Split `line` into tokens.
 pub fn tokenize(line: &str) -> Vec<Token> {
     let bytes = line.as_bytes();
-    let mut out = Vec::new();
+    // A cyclic line is about one token per three bytes (`M102=0 `: four
+    // tokens in seven): one allocation instead of growing seven times.
+    let mut out = Vec::with_capacity(line.len() / 3 + 1);
     let mut i = 0;
     let peek = |j: usize| bytes.get(j).copied().unwrap_or(0);
     while i < bytes.len() {
