@@ -342,6 +342,10 @@ fn hard_stop_holds_an_axis_driven_into_it() {
     );
 }
 
+/// How an axis meets its stop: the gap (m or rad), the speed (m/s or
+/// rad/s) and the voltage pushing it on.
+type Approach = (f64, f64, f64);
+
 /// Deepest penetration of the first of `axes` into its upper hard stop and
 /// its speed at the end, the axes starting `gap` short of their stops at
 /// `speed` and driven into them at `push` volts (the other motors hold
@@ -351,7 +355,7 @@ fn hard_stop_holds_an_axis_driven_into_it() {
 fn contact(
     config: &HcmConfig,
     axes: &[usize],
-    (gap, speed, push): (f64, f64, f64),
+    (gap, speed, push): Approach,
     step: f64,
 ) -> (f64, f64) {
     let mut config = config.clone();
@@ -397,7 +401,7 @@ fn hard_stop_contact_at_the_shipped_step_matches_a_fine_step() {
     // and the speed at the end at the shipped step agree with a 20× finer one.
     let config = HcmConfig::shipped();
     let shipped = 1.0 / config.plant.plant_rate_hz;
-    let cases: [(&[usize], (f64, f64, f64)); 3] = [
+    let cases: [(&[usize], Approach); 3] = [
         (&[0, 2], (1e-3, 0.1, 24.0)),
         (&[4, 5], (1e-2, 1.0, 24.0)),
         (&[6], (1e-3, 0.2, 24.0)),

@@ -164,7 +164,7 @@ impl Job {
 /// What a [`Job`] produced.
 enum JobResult {
     Wire(Box<PaperRun>),
-    Offline(Offline),
+    Offline(Box<Offline>),
 }
 
 /// The offline run `paper` compares the wire's with.
@@ -323,7 +323,7 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
                                     offline.rmse[0],
                                     offline.wall_s,
                                 );
-                                JobResult::Offline(offline)
+                                JobResult::Offline(Box::new(offline))
                             }
                         };
                         done.push((job, result));
@@ -342,7 +342,7 @@ pub fn execute(args: &PaperArgs) -> Result<PaperReport, PaperError> {
         for (job, done) in result? {
             match done {
                 JobResult::Wire(run) => wires[job.run()] = Some(*run),
-                JobResult::Offline(offline) => offlines[job.run()] = Some(offline),
+                JobResult::Offline(offline) => offlines[job.run()] = Some(*offline),
             }
         }
     }
