@@ -3,6 +3,8 @@
 
 use compact_str::CompactString;
 
+use super::values::{parse_number, Number};
+
 /// One token with its byte offset in the line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Token {
@@ -73,17 +75,16 @@ pub enum Tok {
 }
 
 /// The value of a decimal literal (`digits` with an optional fraction, as
-/// the lexer found it). Integers of up to 18 digits are summed exactly in
-/// a `u64` and rounded once to `f64`, which is what parsing them as `f64`
-/// gives (both round the same exact integer correctly) at a fraction of
-/// the cost: a cyclic line is mostly such integers. Everything else is
-/// parsed.
+/// the lexer found it). An integer is accumulated exactly by the reply
+/// parser's [`parse_number`] and rounded once to `f64`, which is what
+/// parsing it as `f64` gives (both round the same exact integer correctly)
+/// at a fraction of the cost: a cyclic line is mostly such integers.
+/// Fractions, and integers beyond `i64`, are parsed as `f64`.
 fn number_value(digits: &str, int: bool) -> f64 {
-    if int && digits.len() <= 18 {
-        let exact = digits
-            .bytes()
-            .fold(0u64, |acc, d| acc * 10 + u64::from(d - b'0'));
-        return exact as f64;
+    if int {
+        if let Ok(Number::Int(exact)) = parse_number(digits.as_bytes()) {
+            return exact as f64;
+        }
     }
     digits.parse().unwrap_or(0.0)
 }
